@@ -1,0 +1,1 @@
+"""The follow-me companion application and the `statrack` CLI."""

@@ -1,0 +1,42 @@
+"""The `statrack` command. Subcommands live in companion/commands/, one module each, and import
+their heavy dependencies (torch, training/) only when they run."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from .commands import bench, demo, energy
+from .commands.common import CommandError
+
+SUBCOMMANDS = (demo, energy, bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="statrack", description="Visual follow-me for drones with the fully "
+                                     "spiking STATrack tracker.")
+    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in SUBCOMMANDS:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=getattr(logging, args.log_level), format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+    try:
+        return int(args.run(args) or 0)
+    except CommandError as exc:
+        print(f"statrack {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"statrack {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

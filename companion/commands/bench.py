@@ -1,0 +1,43 @@
+"""`statrack bench tracker`: frames per second of the spiking tracker, integer vs spike mode."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import emit_json
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="speed benchmarks", description="Speed benchmarks, printed as figures "
+                       "and ratios measured side by side in one run.")
+    what = p.add_subparsers(dest="what", required=True, metavar="WHAT")
+    t = what.add_parser("tracker", help="SpikingTracker.update FPS in integer and spike mode")
+    t.add_argument("--models", default="statrack,statrack_s", help="comma-separated models")
+    t.add_argument("--checkpoint", help="time this checkpoint instead of random weights")
+    t.add_argument("--frames", type=int, default=30, help="timed frames per mode (after warm-up)")
+    t.add_argument("--warmup", type=int, default=5)
+    t.add_argument("--modes", default="integer,spikes")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--json", action="store_true", help="print the JSON report")
+    t.add_argument("--out", help="also write the JSON report to this file")
+    t.set_defaults(run=run_tracker)
+
+
+def run_tracker(args: argparse.Namespace) -> int:
+    from tracker.bench import BenchSettings, run_benchmark
+
+    settings = BenchSettings(frames=args.frames, warmup=args.warmup, seed=args.seed)
+    models = [m for m in args.models.split(",") if m]
+    modes = tuple(m for m in args.modes.split(",") if m)
+    if not args.json:
+        print(f"timing {', '.join(models)} in {', '.join(modes)} mode, {settings.frames} frames after "
+              f"{settings.warmup} warm-up")
+    report = run_benchmark(models, settings, modes, args.checkpoint, progress=not args.json)
+    emit_json(report, args.out, args.json)
+    if not args.json:
+        print(f"CPU: {report['cpu']} ({report['threads']} torch threads)")
+        for name, entry in report["models"].items():
+            print(f"{name}: max |integer - spikes| = {entry['max_abs_diff_integer_vs_spikes']:.2e}"
+                  + (f", spike mode {entry['spikes_over_integer_time']:.2f}x slower"
+                     if "spikes_over_integer_time" in entry else ""))
+    return 0

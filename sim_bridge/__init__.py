@@ -1,0 +1,1 @@
+"""The world outside the drone's computer: simulator, rendered camera, SITL bridge."""

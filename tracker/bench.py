@@ -1,0 +1,114 @@
+"""Speed of `SpikingTracker.update` in integer mode and in binary-spike mode, side by side.
+
+Both modes of one model run in the same process on the same frames, so their ratio is
+meaningful even on a noisy shared machine; figures are medians after warm-up.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from .model import STATrack, build_model
+from .runtime import RuntimeConfig, SpikingTracker
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BenchSettings:
+    frames: int = 30
+    warmup: int = 5
+    frame_width: int = 640
+    frame_height: int = 480
+    seed: int = 0
+
+
+def moving_frames(settings: BenchSettings, count: int) -> tuple[list[np.ndarray], tuple[float, float, float, float]]:
+    """A textured frame panned one step per frame, and the initial box at its centre."""
+    rng = np.random.default_rng(settings.seed)
+    h, w = settings.frame_height, settings.frame_width
+    base = rng.integers(0, 256, size=(h // 8 + 1, w // 8 + 1, 3), dtype=np.uint8)
+    base = cv2.resize(base, (w + 64, h + 64), interpolation=cv2.INTER_CUBIC)
+    frames = [np.ascontiguousarray(base[(i % 32):(i % 32) + h, (2 * i % 64):(2 * i % 64) + w]) for i in range(count)]
+    box = (w / 2 - 32.0, h / 2 - 32.0, 64.0, 64.0)
+    return frames, box
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, warmup: int) -> dict[str, float]:
+    tracker.init(frames[0], box)
+    times = []
+    for i, frame in enumerate(frames[1:]):
+        t0 = time.perf_counter()
+        tracker.update(frame)
+        if i >= warmup:
+            times.append((time.perf_counter() - t0) * 1e3)
+    arr = np.asarray(times)
+    return {"fps": float(1e3 / np.median(arr)), "median_ms": float(np.median(arr)),
+            "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size)}
+
+
+def max_mode_difference(model: STATrack, seed: int, samples: int = 2) -> float:
+    """Max |integer - spikes| over score, size and offset maps for random crops."""
+    gen = torch.Generator().manual_seed(seed)
+    t = model.config.template_size
+    diff = 0.0
+    with torch.inference_mode():
+        for _ in range(samples):
+            z0, z1, x = (torch.randn(1, 3, s, s, generator=gen) for s in (t, t, 2 * t))
+            a = model.set_spike_mode(False)(z0, z1, x)
+            b = model.set_spike_mode(True)(z0, z1, x)
+            for name in ("score", "size", "offset"):
+                diff = max(diff, float((getattr(a, name) - getattr(b, name)).abs().max()))
+    model.set_spike_mode(False)
+    return diff
+
+
+def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, ...] = ("integer", "spikes"),
+                  checkpoint: str | None = None, progress: bool = True) -> dict:
+    frames, box = moving_frames(settings, settings.frames + settings.warmup + 1)
+    report: dict = {
+        "cpu": cpu_model(), "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
+        "torch": torch.__version__, "frames": settings.frames, "warmup": settings.warmup,
+        "frame_size": [settings.frame_width, settings.frame_height], "models": {},
+    }
+    for name in models:
+        torch.manual_seed(settings.seed)
+        if checkpoint:
+            from .checkpoint import load_checkpoint
+
+            model, _ = load_checkpoint(checkpoint)
+        else:
+            model = build_model(name)
+        entry: dict = {"params": model.num_parameters(),
+                       "input": [model.config.template_size, model.config.search_size]}
+        for mode in modes:
+            log.info("timing %s in %s mode", name, mode)
+            tracker = SpikingTracker(model, RuntimeConfig(mode=mode))
+            entry[mode] = time_tracker(tracker, frames, box, settings.warmup)
+            if progress:
+                print(f"  {name:12s} {mode:8s} {entry[mode]['fps']:7.2f} FPS  p99 {entry[mode]['p99_ms']:8.1f} ms",
+                      flush=True)
+        if "integer" in entry and "spikes" in entry:
+            entry["spikes_over_integer_time"] = entry["integer"]["fps"] / entry["spikes"]["fps"]
+        entry["max_abs_diff_integer_vs_spikes"] = max_mode_difference(model, settings.seed)
+        report["models"][name] = entry
+    return report

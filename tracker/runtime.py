@@ -1,0 +1,151 @@
+"""`SpikingTracker`: the per-video STATrack tracker (OSTrack inference protocol + the paper's
+two-slot template list).
+
+Each frame: crop the search region at factor 4 around the previous box, run the network,
+multiply the score map by a Hanning window, take the argmax, map the box back to the frame
+and clip it. Slot 1 holds the initial template for the whole video; slot 2 is replaced every
+`update_interval` frames by a crop at the predicted box when the score exceeds
+`update_threshold` (paper §3.5: T_u = 25, tau = 0.7).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from .base import TrackerInputError, TrackResult, clip_box, validate_box, validate_frame
+from .crops import CropWindow, crop, crop_window
+from .head import decode_boxes
+from .model import STATrack
+
+log = logging.getLogger(__name__)
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+
+SpikeMode = Literal["integer", "spikes"]
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    search_factor: float = 4.0
+    template_factor: float = 2.0
+    update_interval: int = 25
+    update_threshold: float = 0.7
+    hanning_window: bool = True
+    clip_margin: float = 10.0
+    mode: SpikeMode = "integer"
+
+    def __post_init__(self) -> None:
+        if self.search_factor <= 0 or self.template_factor <= 0:
+            raise ValueError("crop factors must be positive")
+        if self.update_interval < 1:
+            raise ValueError(f"update_interval must be >= 1, got {self.update_interval}")
+        if self.mode not in ("integer", "spikes"):
+            raise ValueError(f"mode must be 'integer' or 'spikes', got {self.mode!r}")
+
+
+def hann2d(size: int) -> np.ndarray:
+    """OSTrack's centred Hann window: w[k] = 0.5 (1 - cos(2 pi k / (size + 1))), k = 1..size."""
+    k = np.arange(1, size + 1, dtype=np.float64)
+    w = 0.5 * (1.0 - np.cos(2.0 * np.pi * k / (size + 1)))
+    return np.outer(w, w)
+
+
+def to_tensor(crop_rgb: np.ndarray, device: torch.device) -> torch.Tensor:
+    """[S, S, 3] uint8 RGB -> [1, 3, S, S] float32, ImageNet-normalised."""
+    arr = (crop_rgb.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return torch.from_numpy(arr.transpose(2, 0, 1).copy()).unsqueeze(0).to(device)
+
+
+class SpikingTracker:
+    """STATrack behind the `Tracker` protocol. The device is passed in, never assumed."""
+
+    def __init__(self, model: STATrack, config: RuntimeConfig | None = None,
+                 device: str | torch.device = "cpu", name: str | None = None) -> None:
+        self.config = config or RuntimeConfig()
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.model.set_spike_mode(self.config.mode == "spikes")
+        self.name = name or model.config.name
+        feat = model.config.search_feat
+        self._window = torch.from_numpy(hann2d(feat).astype(np.float32)).to(self.device).view(1, 1, feat, feat)
+        self._box: np.ndarray | None = None
+        self._template1: torch.Tensor | None = None
+        self._template2: torch.Tensor | None = None
+        self._frame_index = 0
+        self._frame_shape: tuple[int, int] | None = None
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, config: RuntimeConfig | None = None,
+                        device: str | torch.device = "cpu") -> "SpikingTracker":
+        from .checkpoint import load_checkpoint
+
+        model, meta = load_checkpoint(path, map_location=device)
+        return cls(model, config, device, name=str(meta.get("name", model.config.name)))
+
+    # -- state ---------------------------------------------------------------------------
+    @property
+    def box(self) -> np.ndarray | None:
+        return None if self._box is None else self._box.copy()
+
+    def _crop_tensor(self, frame: np.ndarray, box: np.ndarray, factor: float, size: int) -> tuple[torch.Tensor, CropWindow]:
+        window = crop_window(box, factor, size)
+        return to_tensor(crop(frame, window), self.device), window
+
+    # -- protocol ------------------------------------------------------------------------
+    def init(self, frame: np.ndarray, box: tuple[float, float, float, float]) -> None:
+        frame = validate_frame(frame)
+        arr = validate_box(box, frame.shape)
+        height, width = frame.shape[:2]
+        arr = clip_box(arr, width, height, margin=min(self.config.clip_margin, arr[2], arr[3]))
+        template, _ = self._crop_tensor(frame, arr, self.config.template_factor, self.model.config.template_size)
+        self._template1 = template
+        self._template2 = template.clone()
+        self._box = arr
+        self._frame_index = 0
+        self._frame_shape = (height, width)
+
+    def update(self, frame: np.ndarray) -> TrackResult:
+        if self._box is None or self._template1 is None or self._template2 is None:
+            raise TrackerInputError("update() called before init()")
+        start = time.perf_counter()
+        frame = validate_frame(frame)
+        height, width = frame.shape[:2]
+        self._frame_index += 1
+        search, window = self._crop_tensor(frame, self._box, self.config.search_factor, self.model.config.search_size)
+        t_pre = time.perf_counter()
+        with torch.inference_mode():
+            out = self.model(self._template1, self._template2, search)
+            score_map = out.score * self._window if self.config.hanning_window else out.score
+            boxes, _ = decode_boxes(score_map, out.size, out.offset)
+            # The reported score is the network's own at the chosen cell, not the windowed one.
+            raw_score = float(out.score.flatten(1).gather(1, score_map.flatten(1).argmax(1, keepdim=True)))
+            finite = bool(torch.isfinite(out.score).all() and torch.isfinite(out.size).all()
+                          and torch.isfinite(out.offset).all())
+        t_net = time.perf_counter()
+        box_norm = boxes[0].cpu().numpy().astype(np.float64)
+        if not finite or not np.isfinite(box_norm).all() or not np.isfinite(raw_score):
+            log.warning("network output is not finite at frame %d; keeping the previous box", self._frame_index)
+            return TrackResult(tuple(float(v) for v in clip_box(self._box, width, height, self.config.clip_margin)),
+                               0.0, valid=False, timing_ms=self._timing(start, t_pre, t_net))
+        predicted = clip_box(window.to_frame(box_norm), width, height, self.config.clip_margin)
+        self._box = predicted
+        score = float(min(max(raw_score, 0.0), 1.0))
+        if self._frame_index % self.config.update_interval == 0 and score > self.config.update_threshold:
+            self._template2, _ = self._crop_tensor(frame, predicted, self.config.template_factor,
+                                                   self.model.config.template_size)
+        return TrackResult(tuple(float(v) for v in predicted), score, valid=True,
+                           timing_ms=self._timing(start, t_pre, t_net))
+
+    @staticmethod
+    def _timing(start: float, t_pre: float, t_net: float) -> dict[str, float]:
+        end = time.perf_counter()
+        return {"preprocess": (t_pre - start) * 1e3, "network": (t_net - t_pre) * 1e3,
+                "postprocess": (end - t_net) * 1e3, "total": (end - start) * 1e3}

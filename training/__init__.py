@@ -1,0 +1,1 @@
+"""Training and evaluation of the spiking tracker (imports tracker/, never companion/)."""

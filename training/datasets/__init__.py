@@ -1,0 +1,1 @@
+"""Dataset readers and the synthetic sequence generator."""
