@@ -15,9 +15,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import torch
+from torch import nn
 
 from .model import STATrack, build_model
 from .runtime import RuntimeConfig, SpikingTracker
+from .spiking import FiringRateProbe
 
 log = logging.getLogger(__name__)
 
@@ -66,12 +68,31 @@ def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, 
             "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size)}
 
 
-def max_mode_difference(model: STATrack, seed: int, samples: int = 2) -> float:
-    """Max |integer - spikes| over score, size and offset maps for random crops."""
+def excite_batchnorm(model: nn.Module, seed: int = 1) -> nn.Module:
+    """Random BatchNorm statistics and affine terms that make an untrained network fire.
+
+    With PyTorch's default init STATrack is almost silent (mean firing rate ~0.001), which makes
+    any comparison of integer and spike mode vacuous; after this the mean rate is ~0.3, the
+    upper end of what trained spiking trackers show (SPEC §5).
+    """
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for module in model.modules():
+            if isinstance(module, (nn.BatchNorm1d, nn.BatchNorm2d)):
+                c = module.num_features
+                module.running_mean.copy_(torch.randn(c, generator=gen) * 0.1)
+                module.running_var.copy_(torch.rand(c, generator=gen) * 0.5 + 0.5)
+                module.weight.copy_(torch.rand(c, generator=gen) + 0.5)
+                module.bias.copy_(torch.randn(c, generator=gen) * 0.5 + 0.5)
+    return model
+
+
+def mode_difference(model: STATrack, seed: int, samples: int = 2) -> tuple[float, float]:
+    """(max |integer - spikes| over score, size and offset maps, mean firing rate) on random crops."""
     gen = torch.Generator().manual_seed(seed)
     t = model.config.template_size
     diff = 0.0
-    with torch.inference_mode():
+    with torch.inference_mode(), FiringRateProbe(model) as probe:
         for _ in range(samples):
             z0, z1, x = (torch.randn(1, 3, s, s, generator=gen) for s in (t, t, 2 * t))
             a = model.set_spike_mode(False)(z0, z1, x)
@@ -79,7 +100,8 @@ def max_mode_difference(model: STATrack, seed: int, samples: int = 2) -> float:
             for name in ("score", "size", "offset"):
                 diff = max(diff, float((getattr(a, name) - getattr(b, name)).abs().max()))
     model.set_spike_mode(False)
-    return diff
+    rates = list(probe.rates().values())
+    return diff, float(np.mean(rates))
 
 
 def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, ...] = ("integer", "spikes"),
@@ -90,15 +112,19 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
         "torch": torch.__version__, "frames": settings.frames, "warmup": settings.warmup,
         "frame_size": [settings.frame_width, settings.frame_height], "models": {},
     }
+    if checkpoint:
+        models = [checkpoint]  # one checkpoint, one model; reported under its config's name
     for name in models:
         torch.manual_seed(settings.seed)
         if checkpoint:
             from .checkpoint import load_checkpoint
 
             model, _ = load_checkpoint(checkpoint)
+            weights, name = f"checkpoint {checkpoint}", model.config.name
         else:
-            model = build_model(name)
-        entry: dict = {"params": model.num_parameters(),
+            model = excite_batchnorm(build_model(name), settings.seed + 1)
+            weights = "random, BatchNorm set to fire (excite_batchnorm)"
+        entry: dict = {"params": model.num_parameters(), "weights": weights,
                        "input": [model.config.template_size, model.config.search_size]}
         for mode in modes:
             log.info("timing %s in %s mode", name, mode)
@@ -109,6 +135,8 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
                       flush=True)
         if "integer" in entry and "spikes" in entry:
             entry["spikes_over_integer_time"] = entry["integer"]["fps"] / entry["spikes"]["fps"]
-        entry["max_abs_diff_integer_vs_spikes"] = max_mode_difference(model, settings.seed)
+        diff, rate = mode_difference(model, settings.seed)
+        entry["max_abs_diff_integer_vs_spikes"] = diff
+        entry["mean_firing_rate"] = rate
         report["models"][name] = entry
     return report

@@ -53,12 +53,16 @@ class EnergyReport:
         return data
 
 
-def conv_macs(module: nn.Module, output: Tensor, batch: int) -> int:
-    """MACs per sample of a Conv1d/Conv2d: output elements x (C_in / groups) x kernel area."""
+def conv_macs(module: nn.Module, output: Tensor) -> int:
+    """MACs per sample of a Conv1d/Conv2d: output elements x (C_in / groups) x kernel area.
+
+    In spike mode the batch axis holds T steps per sample; this is then the MACs of one step,
+    which the energy formula multiplies by T.
+    """
     kernel = 1
     for k in module.kernel_size:
         kernel *= int(k)
-    per_sample = output.numel() // batch
+    per_sample = output.numel() // output.shape[0]
     return int(per_sample * (module.in_channels // module.groups) * kernel)
 
 
@@ -107,7 +111,7 @@ class EnergyMeter:
             # In spike mode the batch holds T binary steps per sample; MACs are per sample either way.
             batch = x.shape[0] // self.levels if (spike_fed and self._unfolded) else x.shape[0]
             rate = float(x.detach().float().mean()) if spike_fed else 1.0
-            self._record(name, "spike" if spike_fed else "mac", conv_macs(module, output, batch), rate, batch)
+            self._record(name, "spike" if spike_fed else "mac", conv_macs(module, output), rate, batch)
 
         return hook
 

@@ -37,7 +37,8 @@ def run_tracker(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"CPU: {report['cpu']} ({report['threads']} torch threads)")
         for name, entry in report["models"].items():
-            print(f"{name}: max |integer - spikes| = {entry['max_abs_diff_integer_vs_spikes']:.2e}"
+            print(f"{name}: max |integer - spikes| = {entry['max_abs_diff_integer_vs_spikes']:.2e} "
+                  f"(mean firing rate {entry['mean_firing_rate']:.3f})"
                   + (f", spike mode {entry['spikes_over_integer_time']:.2f}x slower"
                      if "spikes_over_integer_time" in entry else ""))
     return 0
