@@ -65,3 +65,23 @@ def test_config_round_trips_through_a_dict():
     for name in named_configs():
         cfg = get_config(name)
         assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_yaml_config_files_load_strictly(tmp_path):
+    from pathlib import Path
+
+    from tracker.config import load_model_config
+
+    shipped = load_model_config(Path(__file__).parent.parent / "configs/model/statrack_demo.yaml")
+    assert shipped == get_config("statrack_demo")
+    good = tmp_path / "m.yaml"
+    good.write_text("base: statrack_tiny\nhead_channels: [32, 16, 16, 8]\n")
+    assert load_model_config(good).head_channels == (32, 16, 16, 8)
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("model:\n  base: statrack\n  embed_dimz: [1, 2, 3, 4]\n")
+    with pytest.raises(ConfigError, match="typo.yaml.*embed_dimz"):
+        load_model_config(typo)
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("model: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_model_config(broken)

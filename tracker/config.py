@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping
+
+import yaml
 
 STRIDE = 16  # final feature stride of E-SpikeFormer (SPEC §1.3)
 
@@ -114,6 +117,30 @@ _NAMED: dict[str, ModelConfig] = {
         head_channels=(128, 64, 32, 32),
     ),
 }
+
+
+def load_model_config(path: str | Path) -> ModelConfig:
+    """A `ModelConfig` from a YAML file: either the fields themselves or under a `model:` key.
+
+    `base: NAME` starts from a named variant and overrides only the fields given.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"model config file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path} is not valid YAML: {exc}") from None
+    if isinstance(data, Mapping) and set(data) == {"model"}:
+        data = data["model"]
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path} must hold a mapping of model config fields")
+    data = dict(data)
+    base = data.pop("base", None)
+    try:
+        return get_config(str(base), **data) if base else ModelConfig.from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def named_configs() -> list[str]:

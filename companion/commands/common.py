@@ -18,10 +18,10 @@ class CommandError(RuntimeError):
 
 
 def build_tracker(spec: str, checkpoint: str | None = None, mode: str = "integer"):
-    """'statrack' | 'statrack_s' | any named config | a checkpoint path | 'opencv-<kind>'."""
+    """'statrack' | 'statrack_s' | any named config | a model-config YAML | a checkpoint path | 'opencv-<kind>'."""
     from tracker.baselines import OpenCVTracker
     from tracker.checkpoint import CheckpointError
-    from tracker.config import ConfigError, named_configs
+    from tracker.config import ConfigError, load_model_config, named_configs
     from tracker.model import build_model
     from tracker.runtime import RuntimeConfig, SpikingTracker
 
@@ -36,6 +36,11 @@ def build_tracker(spec: str, checkpoint: str | None = None, mode: str = "integer
         try:
             return SpikingTracker.from_checkpoint(path, runtime)
         except CheckpointError as exc:
+            raise CommandError(str(exc)) from None
+    if Path(spec).suffix in {".yaml", ".yml"}:
+        try:
+            return SpikingTracker(build_model(load_model_config(spec)), runtime)
+        except ConfigError as exc:
             raise CommandError(str(exc)) from None
     if spec not in named_configs():
         raise CommandError(f"unknown tracker {spec!r}: use a model ({', '.join(named_configs())}), "
