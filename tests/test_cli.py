@@ -49,6 +49,9 @@ def test_bench_tracker_json_reports_both_modes():
         assert entry[mode]["fps"] > 0 and entry[mode]["p99_ms"] >= entry[mode]["median_ms"]
         assert entry[mode]["frames_timed"] == 3
     assert entry["max_abs_diff_integer_vs_spikes"] <= 1e-4
+    for path in ("fast-fp32", "fast-bf16"):
+        figures = entry["paths"][path]
+        assert figures["fps"] > 0 and 0.0 <= figures["mean_iou_vs_reference"] <= 1.0
 
 
 def test_demo_writes_report_and_video(tmp_path):

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .base import iou
 from .model import STATrack, build_model
 from .runtime import RuntimeConfig, SpikingTracker
 from .spiking import FiringRateProbe
@@ -55,17 +56,20 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, warmup: int) -> dict[str, float]:
+def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple,
+                 warmup: int) -> tuple[dict[str, float], list[tuple[float, ...]]]:
+    """Timing figures of `update` after `warmup` frames, and every box it returned."""
     tracker.init(frames[0], box)
-    times = []
+    times, boxes = [], []
     for i, frame in enumerate(frames[1:]):
         t0 = time.perf_counter()
-        tracker.update(frame)
+        result = tracker.update(frame)
         if i >= warmup:
             times.append((time.perf_counter() - t0) * 1e3)
+        boxes.append(result.box)
     arr = np.asarray(times)
-    return {"fps": float(1e3 / np.median(arr)), "median_ms": float(np.median(arr)),
-            "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size)}
+    return ({"fps": float(1e3 / np.median(arr)), "median_ms": float(np.median(arr)),
+             "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size)}, boxes)
 
 
 def excite_batchnorm(model: nn.Module, seed: int = 1) -> nn.Module:
@@ -105,7 +109,10 @@ def mode_difference(model: STATrack, seed: int, samples: int = 2) -> tuple[float
 
 
 def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, ...] = ("integer", "spikes"),
-                  checkpoint: str | None = None, progress: bool = True) -> dict:
+                  checkpoint: str | None = None, progress: bool = True,
+                  fast_paths: tuple[str, ...] = ("fast-fp32", "fast-bf16")) -> dict:
+    """Per model: each inference mode on the reference path, then each fast path in integer
+    mode with its speed ratio and box IoU against the reference integer run."""
     frames, box = moving_frames(settings, settings.frames + settings.warmup + 1)
     report: dict = {
         "cpu": cpu_model(), "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
@@ -126,13 +133,30 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
             weights = "random, BatchNorm set to fire (excite_batchnorm)"
         entry: dict = {"params": model.num_parameters(), "weights": weights,
                        "input": [model.config.template_size, model.config.search_size]}
+        reference_boxes = None
         for mode in modes:
             log.info("timing %s in %s mode", name, mode)
             tracker = SpikingTracker(model, RuntimeConfig(mode=mode))
-            entry[mode] = time_tracker(tracker, frames, box, settings.warmup)
+            entry[mode], boxes = time_tracker(tracker, frames, box, settings.warmup)
+            if mode == "integer":
+                reference_boxes = boxes
             if progress:
-                print(f"  {name:12s} {mode:8s} {entry[mode]['fps']:7.2f} FPS  p99 {entry[mode]['p99_ms']:8.1f} ms",
+                print(f"  {name:12s} {mode:10s} {entry[mode]['fps']:7.2f} FPS  p99 {entry[mode]['p99_ms']:8.1f} ms",
                       flush=True)
+        if reference_boxes is not None and fast_paths:
+            entry["paths"] = {}
+            for path in fast_paths:
+                tracker = SpikingTracker(model, RuntimeConfig(mode="integer", path=path))
+                figures, boxes = time_tracker(tracker, frames, box, settings.warmup)
+                ious = np.array([iou(a, b) for a, b in zip(boxes, reference_boxes)])
+                figures.update(speed_ratio_vs_reference=figures["fps"] / entry["integer"]["fps"],
+                               mean_iou_vs_reference=float(ious.mean()), min_iou_vs_reference=float(ious.min()))
+                entry["paths"][path] = figures
+                if progress:
+                    print(f"  {name:12s} {path:10s} {figures['fps']:7.2f} FPS  p99 {figures['p99_ms']:8.1f} ms  "
+                          f"x{figures['speed_ratio_vs_reference']:.2f}  IoU vs reference "
+                          f"{figures['mean_iou_vs_reference']:.3f} (min {figures['min_iou_vs_reference']:.3f})",
+                          flush=True)
         if "integer" in entry and "spikes" in entry:
             entry["spikes_over_integer_time"] = entry["integer"]["fps"] / entry["spikes"]["fps"]
         diff, rate = mode_difference(model, settings.seed)

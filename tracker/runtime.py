@@ -30,6 +30,7 @@ IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 SpikeMode = Literal["integer", "spikes"]
+ComputePath = Literal["reference", "fast-fp32", "fast-bf16"]
 
 
 @dataclass(frozen=True)
@@ -41,8 +42,13 @@ class RuntimeConfig:
     hanning_window: bool = True
     clip_margin: float = 10.0
     mode: SpikeMode = "integer"
+    # reference: the model as trained. fast-fp32: BatchNorm folded, channels-last (tracker/fast.py).
+    # fast-bf16: the same with bf16 compute (spike counts are exact in bf16; weights are rounded).
+    path: ComputePath = "reference"
 
     def __post_init__(self) -> None:
+        if self.path not in ("reference", "fast-fp32", "fast-bf16"):
+            raise ValueError(f"path must be reference, fast-fp32 or fast-bf16, got {self.path!r}")
         if self.search_factor <= 0 or self.template_factor <= 0:
             raise ValueError("crop factors must be positive")
         if self.update_interval < 1:
@@ -71,9 +77,17 @@ class SpikingTracker:
                  device: str | torch.device = "cpu", name: str | None = None) -> None:
         self.config = config or RuntimeConfig()
         self.device = torch.device(device)
-        self.model = model.to(self.device).eval()
+        model = model.to(self.device).eval()
+        if self.config.path != "reference":
+            from .fast import prepare_fast
+
+            model = prepare_fast(model)
+        self.model = model
         self.model.set_spike_mode(self.config.mode == "spikes")
+        self._autocast = self.config.path == "fast-bf16"
         self.name = name or model.config.name
+        log.info("SpikingTracker %s: %s mode, %s path, device %s", self.name, self.config.mode, self.config.path,
+                 self.device)
         feat = model.config.search_feat
         self._window = torch.from_numpy(hann2d(feat).astype(np.float32)).to(self.device).view(1, 1, feat, feat)
         self._box: np.ndarray | None = None
@@ -121,8 +135,9 @@ class SpikingTracker:
         self._frame_index += 1
         search, window = self._crop_tensor(frame, self._box, self.config.search_factor, self.model.config.search_size)
         t_pre = time.perf_counter()
-        with torch.inference_mode():
+        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._autocast):
             out = self.model(self._template1, self._template2, search)
+            out.score, out.size, out.offset = out.score.float(), out.size.float(), out.offset.float()
             score_map = out.score * self._window if self.config.hanning_window else out.score
             boxes, _ = decode_boxes(score_map, out.size, out.offset)
             # The reported score is the network's own at the chosen cell, not the windowed one.

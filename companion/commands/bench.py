@@ -16,7 +16,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--checkpoint", help="time this checkpoint instead of random weights")
     t.add_argument("--frames", type=int, default=30, help="timed frames per mode (after warm-up)")
     t.add_argument("--warmup", type=int, default=5)
-    t.add_argument("--modes", default="integer,spikes")
+    t.add_argument("--modes", default="integer,spikes", help="inference modes timed on the reference path")
+    t.add_argument("--paths", default="fast-fp32,fast-bf16",
+                   help="fast compute paths timed in integer mode against the reference ('' for none)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--json", action="store_true", help="print the JSON report")
     t.add_argument("--out", help="also write the JSON report to this file")
@@ -32,7 +34,8 @@ def run_tracker(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"timing {', '.join(models)} in {', '.join(modes)} mode, {settings.frames} frames after "
               f"{settings.warmup} warm-up")
-    report = run_benchmark(models, settings, modes, args.checkpoint, progress=not args.json)
+    paths = tuple(p for p in args.paths.split(",") if p)
+    report = run_benchmark(models, settings, modes, args.checkpoint, progress=not args.json, fast_paths=paths)
     emit_json(report, args.out, args.json)
     if not args.json:
         print(f"CPU: {report['cpu']} ({report['threads']} torch threads)")

@@ -8,6 +8,7 @@ template update, energy, timing), not accuracy: the report says so.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 from pathlib import Path
 
@@ -46,23 +47,19 @@ def run(args: argparse.Namespace) -> int:
     if args.baseline != "none":
         trackers.append(build_tracker(args.baseline))
     print(f"clip: seed {args.seed}, {len(clip.frames)} frames {clip.frames[0].shape[1]}x{clip.frames[0].shape[0]}")
+    trained = bool(args.checkpoint) or Path(args.model).is_file()
     results: dict = {}
     boxes: dict[str, list] = {}
     for tracker in trackers:
-        meter = EnergyMeter(tracker.model) if hasattr(tracker, "model") else None
         tracker.init(clip.frames[0], tuple(clip.boxes[0]))
         per_frame, times = [], []
-        if meter:
-            meter.__enter__()
-        try:
+        measuring = EnergyMeter(tracker.model) if hasattr(tracker, "model") else contextlib.nullcontext()
+        with measuring as meter:
             for i in tqdm(range(1, len(clip.frames)), desc=tracker.name, unit="frame"):
                 r = tracker.update(clip.frames[i])
                 per_frame.append({"frame": i, "box": list(r.box), "score": r.score, "valid": r.valid,
                                   "iou": iou(r.box, clip.boxes[i])})
                 times.append(r.timing_ms.get("total", float("nan")))
-        finally:
-            if meter:
-                meter.__exit__(None, None, None)
         ious = np.array([p["iou"] for p in per_frame])
         entry = {"mean_iou": float(ious.mean()), "success_at_0.5": float((ious > 0.5).mean()),
                  "median_ms": float(np.median(times)), "fps": float(1e3 / np.median(times)), "frames": per_frame}
@@ -70,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
             energy = meter.report()
             entry.update(energy_mj=energy.energy_mj, ann_energy_mj=energy.ann_energy_mj,
                          mean_firing_rate=energy.mean_firing_rate, params=energy.params,
-                         weights="checkpoint" if (args.checkpoint or Path(args.model).is_file()) else "random (untrained)")
+                         weights="checkpoint" if trained else "random (untrained)")
         results[tracker.name] = entry
         boxes[tracker.name] = [p["box"] for p in per_frame]
         print(f"{tracker.name:14s} mean IoU {entry['mean_iou']:.3f}  success@0.5 {entry['success_at_0.5']:.2f}  "
@@ -79,8 +76,8 @@ def run(args: argparse.Namespace) -> int:
     video = out / "overlay.mp4"
     _write_overlay(video, clip, boxes)
     report = {"clip_seed": args.seed, "frames": len(clip.frames), "mode": args.mode, "trackers": results,
-              "video": str(video), "note": "random weights track nothing in particular until a trained "
-              "checkpoint is given (--checkpoint)" if not args.checkpoint else ""}
+              "video": str(video), "note": "" if trained else "random weights track nothing in particular until "
+              "a trained checkpoint is given (--checkpoint)"}
     emit_json(report, str(out / "report.json"), False)
     print(f"wrote {out / 'report.json'} and {video}")
     return 0
