@@ -7,8 +7,9 @@ import argparse
 import logging
 import sys
 
+from tracker.errors import StatrackError
+
 from .commands import bench, demo, energy
-from .commands.common import CommandError
 
 SUBCOMMANDS = (demo, energy, bench)
 
@@ -30,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
                         stream=sys.stderr)
     try:
         return int(args.run(args) or 0)
-    except CommandError as exc:
+    except StatrackError as exc:
         print(f"statrack {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -83,3 +83,34 @@ def test_checkpoint_is_usable_by_name_of_file(tmp_path):
 def test_help_text(args):
     proc = statrack(*args)
     assert proc.returncode == 0 and "usage: statrack" in proc.stdout
+
+
+@pytest.mark.parametrize("args,message", [
+    (["bench", "tracker", "--models", "nosuch"], "unknown model, mode or path: nosuch"),
+    (["bench", "tracker", "--models", "statrack_tiny", "--frames", "0"], "--frames must be >= 1"),
+    (["energy", "--model", "opencv-mil"], "not a spiking model"),
+    (["energy", "--model", "statrack_tiny", "--frames", "/nonexistent/folder"], "frame folder not found"),
+])
+def test_user_errors_are_one_clear_line(args, message):
+    proc = statrack(*args)
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_energy_box_outside_the_frame_is_a_clear_error(tmp_path):
+    import cv2
+    import numpy as np
+
+    (tmp_path / "img").mkdir()
+    for i in range(1, 3):
+        cv2.imwrite(str(tmp_path / "img" / f"{i:08d}.jpg"), np.zeros((40, 50, 3), np.uint8))
+    proc = statrack("energy", "--model", "statrack_tiny", "--frames", str(tmp_path), "--box", "500,500,5,5")
+    assert proc.returncode == 2 and "outside" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_model_config_yaml_is_accepted_as_a_model(tmp_path):
+    cfg = tmp_path / "m.yaml"
+    cfg.write_text("base: statrack_tiny\nhead_channels: [32, 16, 16, 8]\n")
+    proc = statrack("energy", "--model", str(cfg), "--random", "1", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["model"] == "statrack_tiny"

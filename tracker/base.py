@@ -12,8 +12,10 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .errors import StatrackError
 
-class TrackerInputError(ValueError):
+
+class TrackerInputError(StatrackError, ValueError):
     """A frame or box the tracker cannot work with; the message says what is wrong."""
 
 

@@ -16,13 +16,14 @@ from typing import Any, Mapping
 import torch
 
 from .config import ConfigError, ModelConfig
+from .errors import StatrackError
 from .model import STATrack
 
 FORMAT = "statrack-checkpoint"
 VERSION = 1
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(StatrackError, RuntimeError):
     """A checkpoint that is missing, corrupt, foreign or does not match its config."""
 
 

@@ -14,10 +14,12 @@ from typing import Any, Mapping
 
 import yaml
 
+from .errors import StatrackError
+
 STRIDE = 16  # final feature stride of E-SpikeFormer (SPEC §1.3)
 
 
-class ConfigError(ValueError):
+class ConfigError(StatrackError, ValueError):
     """A model configuration that cannot build a consistent network."""
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import emit_json
+from .common import CommandError, emit_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,13 +28,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run_tracker(args: argparse.Namespace) -> int:
     from tracker.bench import BenchSettings, run_benchmark
 
+    from tracker.config import named_configs
+
+    if args.frames < 1 or args.warmup < 0:
+        raise CommandError("--frames must be >= 1 and --warmup >= 0")
     settings = BenchSettings(frames=args.frames, warmup=args.warmup, seed=args.seed)
     models = [m for m in args.models.split(",") if m]
     modes = tuple(m for m in args.modes.split(",") if m)
+    paths = tuple(p for p in args.paths.split(",") if p)
+    unknown = ([m for m in models if m not in named_configs()] if not args.checkpoint else []) + \
+        [m for m in modes if m not in ("integer", "spikes")] + [p for p in paths if p not in ("fast-fp32", "fast-bf16")]
+    if unknown:
+        raise CommandError(f"unknown model, mode or path: {', '.join(unknown)} (models: {', '.join(named_configs())}; "
+                           "modes: integer, spikes; paths: fast-fp32, fast-bf16)")
     if not args.json:
         print(f"timing {', '.join(models)} in {', '.join(modes)} mode, {settings.frames} frames after "
               f"{settings.warmup} warm-up")
-    paths = tuple(p for p in args.paths.split(",") if p)
     report = run_benchmark(models, settings, modes, args.checkpoint, progress=not args.json, fast_paths=paths)
     emit_json(report, args.out, args.json)
     if not args.json:

@@ -10,10 +10,12 @@ from typing import Any
 import cv2
 import numpy as np
 
+from tracker.errors import StatrackError
+
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp"}
 
 
-class CommandError(RuntimeError):
+class CommandError(StatrackError, RuntimeError):
     """A user-facing error: printed without a traceback, exit status 2."""
 
 
@@ -31,16 +33,16 @@ def build_tracker(spec: str, checkpoint: str | None = None, mode: str = "integer
         except ValueError as exc:
             raise CommandError(str(exc)) from None
     runtime = RuntimeConfig(mode=mode)
+    if not checkpoint and Path(spec).suffix in {".yaml", ".yml"}:
+        try:
+            return SpikingTracker(build_model(load_model_config(spec)), runtime)
+        except ConfigError as exc:
+            raise CommandError(str(exc)) from None
     path = checkpoint or (spec if Path(spec).suffix in {".pt", ".pth", ".ckpt"} or Path(spec).is_file() else None)
     if path:
         try:
             return SpikingTracker.from_checkpoint(path, runtime)
         except CheckpointError as exc:
-            raise CommandError(str(exc)) from None
-    if Path(spec).suffix in {".yaml", ".yml"}:
-        try:
-            return SpikingTracker(build_model(load_model_config(spec)), runtime)
-        except ConfigError as exc:
             raise CommandError(str(exc)) from None
     if spec not in named_configs():
         raise CommandError(f"unknown tracker {spec!r}: use a model ({', '.join(named_configs())}), "

@@ -40,10 +40,14 @@ def run(args: argparse.Namespace) -> int:
 
     torch.manual_seed(args.seed)
     tracker = build_tracker(args.model, args.checkpoint, mode=args.mode)
+    if not hasattr(tracker, "model"):
+        raise CommandError(f"{args.model} is not a spiking model; energy applies to STATrack models only")
     model = tracker.model
     with EnergyMeter(model) as meter, FiringRateProbe(model) as probe:
         if args.frames:
             files = image_files(args.frames)[: max(args.max_frames, 2)]
+            if len(files) < 2:
+                raise CommandError(f"{args.frames}: need at least 2 frames (one to initialise, one to measure)")
             first = read_rgb(files[0])
             box = parse_box(args.box) if args.box else first_box(args.frames)
             if box is None:
