@@ -9,9 +9,9 @@ import sys
 
 from tracker.errors import StatrackError
 
-from .commands import bench, demo, energy
+from .commands import bench, demo, energy, train
 
-SUBCOMMANDS = (demo, energy, bench)
+SUBCOMMANDS = (demo, train, energy, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -12,7 +12,7 @@ def test_mil_is_available_and_follows_a_synthetic_target():
     assert "mil" in available_opencv_trackers()
     tracker = OpenCVTracker("opencv-mil")
     assert isinstance(tracker, Tracker) and tracker.name == "opencv-mil"
-    clip = make_clip(3, frames=25, distractor=False, occluder=False)
+    clip = make_clip(0, frames=25, distractor=False, occluder=False)
     tracker.init(clip.frames[0], tuple(clip.boxes[0]))
     ious = [iou(tracker.update(f).box, b) for f, b in zip(clip.frames[1:], clip.boxes[1:])]
     assert np.mean(ious) > 0.5

@@ -27,7 +27,10 @@ class CheckpointError(StatrackError, RuntimeError):
     """A checkpoint that is missing, corrupt, foreign or does not match its config."""
 
 
-def save_checkpoint(path: str | Path, model: STATrack, metadata: Mapping[str, Any] | None = None) -> Path:
+def save_checkpoint(path: str | Path, model: STATrack, metadata: Mapping[str, Any] | None = None,
+                    extra: Mapping[str, Any] | None = None) -> Path:
+    """Write atomically. `extra` (e.g. optimizer state for resuming training) is stored under
+    'training' and ignored by `load_checkpoint`, so one file serves both the runtime and resume."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     meta = {"saved_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -40,6 +43,8 @@ def save_checkpoint(path: str | Path, model: STATrack, metadata: Mapping[str, An
         "metadata": meta,
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
+    if extra is not None:
+        payload["training"] = dict(extra)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:

@@ -1,23 +1,22 @@
-"""Small deterministic synthetic tracking clips: a textured target moving over a textured
-background, with scale change, a look-alike distractor and a partial occluder.
+"""Deterministic synthetic tracking sequences: a textured target moving over a textured
+background with turns, scale and appearance change, a look-alike distractor, a partial
+occluder, motion blur and sensor noise.
 
-Self-contained until sim_bridge's renderer exists (issue 3 says keep it small). Everything
-comes from one seed, so a clip is reproducible anywhere.
+Self-contained until sim_bridge's renderer exists (issue 3 asks to keep it small). The
+trajectory of a sequence is computed up front (cheap); frames are rendered on demand, each
+from its own seed, so frame k of sequence s is the same whoever asks and in whatever order.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
 
-
-@dataclass(frozen=True)
-class SyntheticClip:
-    frames: list[np.ndarray]  # [H, W, 3] uint8 RGB
-    boxes: np.ndarray  # [N, 4] x, y, w, h (0-based pixels), the target's visible extent
-    seed: int
+from .base import SequenceAnnotation, SequenceDataset
 
 
 def _texture(rng: np.random.Generator, height: int, width: int, scale: int) -> np.ndarray:
@@ -34,50 +33,8 @@ def _target_patch(rng: np.random.Generator, size: int = 64) -> np.ndarray:
     return patch
 
 
-def make_clip(seed: int, frames: int = 60, width: int = 320, height: int = 240,
-              distractor: bool = True, occluder: bool = True) -> SyntheticClip:
-    rng = np.random.default_rng(seed)
-    background = _texture(rng, height, width, 16)
-    patch = _target_patch(rng)
-    base_w, base_h = rng.uniform(24, 48), rng.uniform(24, 48)
-    start = np.array([rng.uniform(0.25, 0.75) * width, rng.uniform(0.25, 0.75) * height])
-    velocity = rng.uniform(-2.5, 2.5, size=2)
-    turn = rng.uniform(-0.03, 0.03)
-    scale_rate = rng.uniform(-0.004, 0.004)
-    distractor_pos = np.array([rng.uniform(0, width), rng.uniform(0, height)])
-    distractor_vel = rng.uniform(-1.5, 1.5, size=2)
-    occluder_x = rng.uniform(0.2, 0.8) * width
-    out_frames: list[np.ndarray] = []
-    boxes = np.zeros((frames, 4))
-    centre = start.copy()
-    for i in range(frames):
-        frame = background.copy()
-        scale = float(np.clip(1.0 + scale_rate * i, 0.5, 1.8))
-        w, h = base_w * scale, base_h * scale
-        if distractor:
-            d = np.mod(distractor_pos + distractor_vel * i, [width, height])
-            _paste(frame, np.roll(patch, 1, axis=2), d[0] - w / 2, d[1] - h / 2, w, h)
-        _paste(frame, patch, centre[0] - w / 2, centre[1] - h / 2, w, h)
-        if occluder:
-            cv2.rectangle(frame, (int(occluder_x), 0), (int(occluder_x) + 10, height), (30, 30, 30), -1)
-        noise = rng.normal(0.0, 4.0, size=frame.shape)
-        out_frames.append(np.clip(frame + noise, 0, 255).astype(np.uint8))
-        x0, y0 = max(centre[0] - w / 2, 0.0), max(centre[1] - h / 2, 0.0)
-        x1, y1 = min(centre[0] + w / 2, width), min(centre[1] + h / 2, height)
-        boxes[i] = (x0, y0, max(x1 - x0, 1.0), max(y1 - y0, 1.0))
-        # Smooth motion that turns and bounces off the frame edges.
-        c, s = np.cos(turn), np.sin(turn)
-        velocity = np.array([c * velocity[0] - s * velocity[1], s * velocity[0] + c * velocity[1]])
-        centre = centre + velocity
-        for axis, limit in ((0, width), (1, height)):
-            if not (w / 2 <= centre[axis] <= limit - w / 2):
-                velocity[axis] = -velocity[axis]
-                centre[axis] = float(np.clip(centre[axis], w / 2, limit - w / 2))
-    return SyntheticClip(out_frames, boxes, seed)
-
-
 def _paste(frame: np.ndarray, patch: np.ndarray, x: float, y: float, w: float, h: float) -> None:
-    """Alpha-free paste of `patch` resized to (w, h) at (x, y), cut at the frame border."""
+    """Paste `patch` resized to (w, h) at (x, y), cut at the frame border."""
     wi, hi = max(int(round(w)), 1), max(int(round(h)), 1)
     resized = cv2.resize(patch, (wi, hi), interpolation=cv2.INTER_LINEAR)
     xi, yi = int(round(x)), int(round(y))
@@ -86,3 +43,126 @@ def _paste(frame: np.ndarray, patch: np.ndarray, x: float, y: float, w: float, h
     if fx1 <= fx0 or fy1 <= fy0:
         return
     frame[fy0:fy1, fx0:fx1] = resized[fy0 - yi:fy1 - yi, fx0 - xi:fx1 - xi]
+
+
+@dataclass(frozen=True)
+class SyntheticSequence:
+    seed: int
+    frames: int = 60
+    width: int = 320
+    height: int = 240
+    distractor: bool = True
+    occluder: bool = True
+
+    @cached_property
+    def _scene(self) -> dict:
+        rng = np.random.default_rng([self.seed, 0])
+        w, h = self.width, self.height
+        scene = {
+            "background": _texture(rng, h, w, int(rng.integers(8, 32))),
+            "patch": _target_patch(rng),
+            "patch_b": _target_patch(rng),  # the target's appearance drifts towards this one
+            "distractor_patch": None,
+            "base_size": rng.uniform(0.08, 0.2, size=2) * min(w, h),
+            "scale_rate": rng.uniform(-0.006, 0.006),
+            "occluder_x": rng.uniform(0.2, 0.8) * w,
+            "occluder_w": rng.uniform(6, 16),
+            "blur": rng.uniform() < 0.3,
+        }
+        scene["distractor_patch"] = np.roll(scene["patch"], 1, axis=2) if rng.uniform() < 0.5 else scene["patch"]
+        # Trajectory: smooth motion with turns that bounces off the frame edges.
+        centre = np.array([rng.uniform(0.25, 0.75) * w, rng.uniform(0.25, 0.75) * h])
+        velocity = rng.uniform(-3.0, 3.0, size=2)
+        turn = rng.uniform(-0.04, 0.04)
+        d_pos = np.array([rng.uniform(0, w), rng.uniform(0, h)])
+        d_vel = rng.uniform(-2.0, 2.0, size=2)
+        centres, sizes, distractors = [], [], []
+        for i in range(self.frames):
+            scale = float(np.clip(1.0 + scene["scale_rate"] * i, 0.5, 1.8))
+            size = scene["base_size"] * scale
+            centres.append(centre.copy())
+            sizes.append(size)
+            distractors.append(np.mod(d_pos + d_vel * i, [w, h]))
+            c, s = np.cos(turn), np.sin(turn)
+            velocity = np.array([c * velocity[0] - s * velocity[1], s * velocity[0] + c * velocity[1]])
+            centre = centre + velocity
+            for axis, limit in ((0, w), (1, h)):
+                half = size[axis] / 2
+                if not (half <= centre[axis] <= limit - half):
+                    velocity[axis] = -velocity[axis]
+                    centre[axis] = float(np.clip(centre[axis], half, limit - half))
+        scene.update(centres=np.array(centres), sizes=np.array(sizes), distractors=np.array(distractors))
+        return scene
+
+    @cached_property
+    def boxes(self) -> np.ndarray:
+        """[N, 4] x, y, w, h of the target's extent inside the frame."""
+        sc = self._scene
+        lo = np.maximum(sc["centres"] - sc["sizes"] / 2, 0.0)
+        hi = np.minimum(sc["centres"] + sc["sizes"] / 2, [self.width, self.height])
+        return np.concatenate([lo, np.maximum(hi - lo, 1.0)], axis=1)
+
+    def frame(self, index: int) -> np.ndarray:
+        sc = self._scene
+        rng = np.random.default_rng([self.seed, 1, index])
+        frame = sc["background"].copy()
+        w, h = sc["sizes"][index]
+        if self.distractor:
+            dx, dy = sc["distractors"][index]
+            _paste(frame, sc["distractor_patch"], dx - w / 2, dy - h / 2, w, h)
+        mix = index / max(self.frames - 1, 1)
+        patch = cv2.addWeighted(sc["patch"], 1.0 - 0.5 * mix, sc["patch_b"], 0.5 * mix, 0.0)
+        cx, cy = sc["centres"][index]
+        _paste(frame, patch, cx - w / 2, cy - h / 2, w, h)
+        if self.occluder:
+            x0 = int(sc["occluder_x"])
+            cv2.rectangle(frame, (x0, 0), (x0 + int(sc["occluder_w"]), self.height), (30, 30, 30), -1)
+        if sc["blur"]:
+            frame = cv2.blur(frame, (3, 3))
+        noise = rng.normal(0.0, 4.0, size=frame.shape)
+        return np.clip(frame + noise, 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class SyntheticClip:
+    frames: list[np.ndarray]  # [H, W, 3] uint8 RGB
+    boxes: np.ndarray  # [N, 4] x, y, w, h (0-based pixels)
+    seed: int
+
+
+def make_clip(seed: int, frames: int = 60, width: int = 320, height: int = 240,
+              distractor: bool = True, occluder: bool = True) -> SyntheticClip:
+    """A whole clip in memory (for demos and tests)."""
+    seq = SyntheticSequence(seed, frames, width, height, distractor, occluder)
+    return SyntheticClip([seq.frame(i) for i in range(frames)], seq.boxes.copy(), seed)
+
+
+class SyntheticDataset(SequenceDataset):
+    """`count` sequences with seeds first_seed .. first_seed + count - 1."""
+
+    name = "synthetic"
+
+    def __init__(self, count: int = 1000, first_seed: int = 0, frames: int = 60, width: int = 320,
+                 height: int = 240) -> None:
+        super().__init__(cache_size=64)
+        if count < 1 or frames < 2:
+            raise ValueError("a synthetic dataset needs count >= 1 and frames >= 2")
+        self.count, self.first_seed = count, first_seed
+        self.frames, self.width, self.height = frames, width, height
+        self._sequence = functools.lru_cache(maxsize=64)(self._make_sequence)
+
+    def _make_sequence(self, index: int) -> SyntheticSequence:
+        return SyntheticSequence(self.first_seed + index, self.frames, self.width, self.height)
+
+    def __len__(self) -> int:
+        return self.count
+
+    def sequence_name(self, index: int) -> str:
+        return f"synthetic_{self.first_seed + index:06d}"
+
+    def _load_annotation(self, index: int) -> SequenceAnnotation:
+        boxes = self._sequence(index).boxes
+        return SequenceAnnotation(boxes, np.ones(len(boxes), dtype=bool))
+
+    def frame(self, index: int, frame_id: int) -> np.ndarray:
+        return self._sequence(index).frame(frame_id)

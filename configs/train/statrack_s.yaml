@@ -1,0 +1,32 @@
+# STATrack-S (E-SpikeFormer-5.1M) with the paper's recipe (SPEC §8). Set the dataset roots to
+# where GOT-10k, LaSOT, COCO 2017 and TrackingNet live on your machine, or override them:
+#   statrack train --config configs/train/statrack_s.yaml data.datasets.0.root=/data/got10k ...
+# Multi-GPU: torchrun --nproc_per_node 4 -m companion.cli train --config configs/train/statrack_s.yaml
+# (optim.batch_size is per process: 8 x 4 GPUs = the paper's batch 32).
+model: statrack_s
+seed: 0
+output_dir: runs/train/statrack_s
+checkpoint_every: 2000
+log_every: 50
+data:
+  datasets:
+    - {kind: got10k, root: data/got10k, weight: 1.0}
+    - {kind: lasot, root: data/lasot, weight: 1.0}
+    - {kind: coco, root: data/coco, weight: 1.0}
+    - {kind: trackingnet, root: data/trackingnet, weight: 1.0}
+  samples_per_epoch: 60000
+  max_gap: 200
+  num_workers: 8
+loss:
+  mi: adaptive
+  lambda_base: 0.1
+  beta: 0.05
+  eta: 10.0
+  lambda_max: 0.2
+optim:
+  batch_size: 32
+  lr: 6.0e-5
+  weight_decay: 1.0e-4
+  epochs: 300
+  lr_drop_epoch: 240
+  grad_clip: 0.1

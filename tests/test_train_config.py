@@ -1,0 +1,54 @@
+"""Training configuration: shipped files parse, unknown keys and bad values are refused."""
+
+from pathlib import Path
+
+import pytest
+
+from tracker.config import ConfigError
+from training.config import LossConfig, TrainConfig, load_train_config
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "train"
+
+
+def test_defaults_are_the_papers_recipe():
+    cfg = TrainConfig()
+    assert (cfg.optim.batch_size, cfg.optim.lr, cfg.optim.weight_decay) == (32, 6e-5, 1e-4)
+    assert (cfg.optim.epochs, cfg.optim.lr_drop_epoch, cfg.data.samples_per_epoch) == (300, 240, 60000)
+    assert (cfg.loss.focal_weight, cfg.loss.giou_weight, cfg.loss.l1_weight, cfg.loss.similarity_weight) == (1, 2, 5, 0.5)
+    assert (cfg.loss.lambda_base, cfg.loss.beta, cfg.loss.eta) == (0.1, 0.05, 10.0)
+
+
+@pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml"])
+def test_shipped_configs_load(name):
+    cfg = load_train_config(CONFIGS / name)
+    assert cfg.data.datasets and cfg.optim.batch_size > 0
+
+
+def test_overrides_reach_nested_and_listed_fields():
+    cfg = load_train_config(CONFIGS / "statrack.yaml", ["optim.lr=1e-4", "data.datasets.0.root=/data/g",
+                                                         "loss.mi=fixed", "data.num_workers=0"])
+    assert cfg.optim.lr == 1e-4 and cfg.data.datasets[0].root == "/data/g" and cfg.loss.mi == "fixed"
+    assert isinstance(cfg.data.datasets, tuple) and cfg.data.num_workers == 0
+
+
+@pytest.mark.parametrize("override,message", [
+    (["optim.lrr=1"], "unknown keys lrr"),
+    (["loss.mi=sometimes"], "must be one of none, fixed, adaptive"),
+    (["optim.batch_size=big"], "expected int"),
+    (["optim.lr=fast"], "expected a number"),
+    (["data.datasets.9.root=x"], "not an index"),
+    (["seed"], "section.key=value"),
+])
+def test_bad_overrides_are_refused_clearly(override, message):
+    with pytest.raises(ConfigError, match=message):
+        load_train_config(CONFIGS / "statrack.yaml", override)
+
+
+def test_missing_and_broken_files(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load_train_config(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("optim: [1, 2\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_train_config(bad)
+    assert LossConfig().statistics_network == "conv"

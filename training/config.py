@@ -1,0 +1,204 @@
+"""Training configuration: frozen dataclasses, one per component, loaded strictly from YAML.
+
+Defaults are the paper's recipe (SPEC §8): batch 32, AdamW, LR 6e-5, weight decay 1e-4,
+300 epochs x 60,000 pairs, LR x0.1 after epoch 240, loss weights focal 1 / GIoU 2 / L1 5 /
+similarity 0.5, adaptive MI weighting with lambda_base 0.1, beta 0.05, eta 10. The decisions
+of SPEC §9 are named fields (lambda_max, ema_momentum, mi_warmup_steps, statistics network).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+import yaml
+
+from tracker.config import ConfigError
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """One training source. kind: got10k | lasot | trackingnet | coco | otb | synthetic."""
+
+    kind: str
+    root: str | None = None
+    weight: float = 1.0
+    split: str | None = None  # GOT-10k split folder / COCO split name
+    sequence_list: str | None = None  # GOT-10k: a file of sequence names (e.g. the vot-train split)
+    sequences: tuple[str, ...] | None = None  # LaSOT / OTB: only these
+    exclude: tuple[str, ...] = ()  # OTB: leave these out (validation)
+    count: int = 1000  # synthetic: number of sequences
+    first_seed: int = 0  # synthetic: seed of the first sequence
+    frames: int = 60  # synthetic: frames per sequence
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    datasets: tuple[DatasetSpec, ...] = (DatasetSpec("got10k", "data/got10k"), DatasetSpec("lasot", "data/lasot"),
+                                         DatasetSpec("coco", "data/coco"),
+                                         DatasetSpec("trackingnet", "data/trackingnet"))
+    samples_per_epoch: int = 60000
+    max_gap: int = 200
+    second_template: Literal["before", "after"] = "before"  # OSTrack causal / SpikeFET
+    template_factor: float = 2.0
+    search_factor: float = 4.0
+    search_center_jitter: float = 3.0
+    search_scale_jitter: float = 0.25
+    template_center_jitter: float = 0.0
+    template_scale_jitter: float = 0.0
+    grayscale_prob: float = 0.05
+    joint_flip_prob: float = 0.5
+    image_flip_prob: float = 0.5
+    brightness_jitter: float = 0.2
+    num_workers: int = 0
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    focal_weight: float = 1.0
+    giou_weight: float = 2.0
+    l1_weight: float = 5.0
+    similarity_weight: float = 0.5
+    mi: Literal["none", "fixed", "adaptive"] = "adaptive"
+    lambda_base: float = 0.1
+    beta: float = 0.05
+    eta: float = 10.0
+    lambda_max: float = 0.2
+    ema_momentum: float = 0.99
+    mi_warmup_steps: int = 100
+    statistics_network: Literal["conv", "flat"] = "conv"
+    statistics_hidden: int = 512
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    batch_size: int = 32  # per process
+    lr: float = 6e-5
+    backbone_lr_scale: float = 1.0
+    weight_decay: float = 1e-4
+    epochs: int = 300
+    lr_drop_epoch: int = 240
+    lr_drop_factor: float = 0.1
+    grad_clip: float = 0.1
+    amp: bool = True  # mixed precision on CUDA only
+    max_steps: int | None = None  # stop early (smoke runs, benchmarks)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    model: str = "statrack"  # a named variant or a model-config YAML
+    data: DataConfig = field(default_factory=DataConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    seed: int = 0
+    output_dir: str = "runs/train"
+    checkpoint_every: int = 1000
+    log_every: int = 10
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(dataclasses.asdict(self))
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _build(cls: type, data: Any, where: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    kwargs = {}
+    for name, value in data.items():
+        kwargs[name] = _convert(hints[name], value, f"{where}.{name}")
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _convert(hint: Any, value: Any, where: str) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if dataclasses.is_dataclass(hint):
+        return _build(hint, value, where)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(inner[0], value, where) if len(inner) == 1 else value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        item = args[0] if args else Any
+        return tuple(_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value))
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{where}: must be one of {', '.join(map(str, args))}, got {value!r}")
+        return value
+    if hint is float:
+        # YAML 1.1 reads "1e-4" (no dot) as a string; accept any text float() accepts.
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        try:
+            return float(value)
+        except ValueError:
+            raise ConfigError(f"{where}: expected a number, got {value!r}") from None
+    if hint in (int, str, bool) and not isinstance(value, hint):
+        raise ConfigError(f"{where}: expected {hint.__name__}, got {value!r}")
+    return value
+
+
+def _set_dotted(data: dict, dotted: str, value: Any) -> None:
+    """Set `a.b.0.c` in nested dicts/lists; a number indexes a list (data.datasets.0.root)."""
+    keys = dotted.split(".")
+    node: Any = data
+    for depth, key in enumerate(keys):
+        last = depth == len(keys) - 1
+        if isinstance(node, list):
+            if not key.isdigit() or int(key) >= len(node):
+                raise ConfigError(f"override {dotted}: {key} is not an index of a {len(node)}-item list")
+            if last:
+                node[int(key)] = value
+            else:
+                node = node[int(key)]
+        elif isinstance(node, dict):
+            if last:
+                node[key] = value
+            else:
+                node = node.setdefault(key, {})
+        else:
+            raise ConfigError(f"override {dotted}: {keys[depth - 1]} is not a section")
+
+
+def load_train_config(path: str | Path | None = None, overrides: list[str] | None = None) -> TrainConfig:
+    """Read a YAML file (or the defaults) and apply `key.sub=value` overrides (values parsed as YAML)."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"training config not found: {path}")
+        try:
+            loaded = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path} is not valid YAML: {exc}") from None
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"{path}: the top level must be a mapping")
+        data = loaded
+    for item in overrides or []:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like section.key=value")
+        key, raw = item.split("=", 1)
+        _set_dotted(data, key.strip(), yaml.safe_load(raw))
+    return _build(TrainConfig, data, str(path) if path else "config")

@@ -1,0 +1,246 @@
+"""The training loop: dataset -> sampler -> processing -> actor -> AdamW, with checkpoint and
+exact resume, DistributedDataParallel under `torchrun`, AMP on CUDA, a progress bar and a
+CSV metrics log. The trainer knows the actor's interface, not the model's insides.
+
+Exact resume: every sample is a function of (seed, global index), the step's indices follow
+from the step number, and the checkpoint carries model, statistics network, optimizer, ADW
+state and the torch RNG (RPM placements), so a resumed CPU run reproduces the losses of an
+uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import logging
+import os
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from tracker.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from tracker.config import ModelConfig, get_config, load_model_config, named_configs
+from tracker.model import STATrack
+
+from .actor import STATrackActor, finite_or_raise
+from .amim import AdaptiveMIWeight
+from .config import TrainConfig
+from .datasets.registry import build_dataset
+from .processing import Processing
+from .sampler import PairDataset, PairSampler, StepBatchSampler
+
+log = logging.getLogger(__name__)
+
+METRIC_FIELDS = ["step", "epoch", "lr", "loss", "focal", "giou", "l1", "sim", "iou", "lambda_mi", "mi_estimate",
+                 "pairs_per_s"]
+
+
+@dataclass(frozen=True)
+class DistInfo:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed() -> DistInfo:
+    """Join the process group when started by torchrun (WORLD_SIZE > 1); gloo on CPU, NCCL on GPUs."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return DistInfo()
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if torch.cuda.is_available() else "gloo")
+    return DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
+
+
+def resolve_model_config(spec: str) -> ModelConfig:
+    if spec in named_configs():
+        return get_config(spec)
+    return load_model_config(spec)
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def weights_digest(module: torch.nn.Module) -> str:
+    """sha256 of the trainable parameters. BatchNorm running statistics are left out: under DDP
+    each rank updates them from its own batch (rank 0's are the ones saved)."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(module.named_parameters()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, device: str | None = None) -> None:
+        self.cfg = cfg
+        self.dist = init_distributed()
+        if device is None:
+            device = f"cuda:{self.dist.local_rank}" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        torch.manual_seed(cfg.seed)  # same initial weights on every rank
+        self.model_config = resolve_model_config(cfg.model)
+        self.model = STATrack(self.model_config)
+        self.actor = STATrackActor(self.model, cfg.loss).to(self.device)
+        self.mi_weight = AdaptiveMIWeight(cfg.loss)
+        self.optimizer = self._optimizer()
+        o = cfg.optim
+        self.steps_per_epoch = max(cfg.data.samples_per_epoch // (o.batch_size * self.dist.world_size), 1)
+        total = o.epochs * self.steps_per_epoch
+        self.total_steps = min(total, o.max_steps) if o.max_steps else total
+        self.drop_step = o.lr_drop_epoch * self.steps_per_epoch
+        self.step = 0
+        self.output = Path(cfg.output_dir)
+        self.use_amp = o.amp and self.device.type == "cuda"
+        self.amp_dtype = torch.bfloat16 if (self.use_amp and torch.cuda.is_bf16_supported()) else torch.float16
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
+        self.train_module: torch.nn.Module = self.actor
+        if self.dist.world_size > 1:
+            self.train_module = torch.nn.parallel.DistributedDataParallel(
+                self.actor, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+
+    # -- set-up ------------------------------------------------------------------------------
+    def _optimizer(self) -> torch.optim.Optimizer:
+        o = self.cfg.optim
+        backbone = [p for n, p in self.actor.named_parameters() if n.startswith("model.backbone.")]
+        rest = [p for n, p in self.actor.named_parameters() if not n.startswith("model.backbone.")]
+        groups = [{"params": backbone, "lr": o.lr * o.backbone_lr_scale, "base_lr": o.lr * o.backbone_lr_scale},
+                  {"params": rest, "lr": o.lr, "base_lr": o.lr}]
+        return torch.optim.AdamW(groups, lr=o.lr, weight_decay=o.weight_decay)
+
+    def _loader(self, start_step: int) -> DataLoader:
+        cfg = self.cfg
+        datasets = [build_dataset(spec) for spec in cfg.data.datasets]
+        sampler = PairSampler(datasets, [spec.weight for spec in cfg.data.datasets], cfg.data)
+        processing = Processing(cfg.data, self.model_config.template_size, self.model_config.search_size)
+        pairs = PairDataset(sampler, processing, cfg.seed, cfg.data.samples_per_epoch)
+        batches = StepBatchSampler(start_step, self.total_steps, cfg.optim.batch_size, self.dist.rank,
+                                   self.dist.world_size)
+        return DataLoader(pairs, batch_sampler=batches, num_workers=cfg.data.num_workers,
+                          generator=torch.Generator(), pin_memory=self.device.type == "cuda")
+
+    def _lr_factor(self, step: int) -> float:
+        return self.cfg.optim.lr_drop_factor if step >= self.drop_step else 1.0
+
+    def _mi_weight(self, giou: torch.Tensor) -> float:
+        value = giou.float()
+        if self.dist.world_size > 1:  # every rank uses the same lambda
+            value = value.clone()
+            dist.all_reduce(value)
+            value /= self.dist.world_size
+        return self.mi_weight(float(value))
+
+    # -- checkpoints -------------------------------------------------------------------------
+    def _metadata(self) -> dict[str, Any]:
+        return {"name": self.model_config.name, "train_config": self.cfg.to_dict(), "seed": self.cfg.seed,
+                "steps": self.step, "data": [f"{d.kind}:{d.root or d.count}x{d.weight}" for d in self.cfg.data.datasets],
+                "commit": git_commit(), "world_size": self.dist.world_size}
+
+    def save(self, path: Path) -> Path:
+        extra = {"step": self.step, "optimizer": self.optimizer.state_dict(), "adw": self.mi_weight.state_dict(),
+                 "torch_rng": torch.get_rng_state(),
+                 "stat_net": self.actor.stat_net.state_dict() if self.actor.stat_net is not None else None,
+                 "scaler": self.scaler.state_dict()}
+        return save_checkpoint(path, self.model, self._metadata(), extra=extra)
+
+    def load(self, path: str | Path) -> None:
+        payload = read_checkpoint(path, map_location=self.device)
+        state = payload.get("training")
+        if state is None:
+            raise CheckpointError(f"{path} holds no training state (a slim model file?); resume from last.pt")
+        if payload["config"] != self.model_config.to_dict():
+            raise CheckpointError(f"{path} was trained with another model config: {payload['config']['name']}")
+        self.model.load_state_dict(payload["state_dict"])
+        if self.actor.stat_net is not None:
+            if state["stat_net"] is None:
+                raise CheckpointError(f"{path} has no statistics network but loss.mi={self.cfg.loss.mi}")
+            self.actor.stat_net.load_state_dict(state["stat_net"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.mi_weight.load_state_dict(state["adw"])
+        torch.set_rng_state(state["torch_rng"].cpu())
+        self.scaler.load_state_dict(state["scaler"])
+        self.step = int(state["step"])
+        log.info("resumed from %s at step %d", path, self.step)
+
+    # -- loop --------------------------------------------------------------------------------
+    def fit(self, resume: str | Path | None = None) -> Path | None:
+        """Train to `total_steps`; returns the final slim model file (rank 0) or None."""
+        if resume:
+            self.load(resume)
+        self.output.mkdir(parents=True, exist_ok=True)
+        metrics_path = self.output / "metrics.csv"
+        writer = None
+        if self.dist.main:
+            new = not metrics_path.exists() or not resume
+            metrics_file = open(metrics_path, "w" if new else "a", newline="")
+            writer = csv.DictWriter(metrics_file, fieldnames=METRIC_FIELDS, extrasaction="ignore")
+            if new:
+                writer.writeheader()
+        self.actor.train()
+        loader = self._loader(self.step)
+        bar = tqdm(total=self.total_steps, initial=self.step, desc="train", unit="step", disable=not self.dist.main,
+                   dynamic_ncols=True)
+        pairs_per_step = self.cfg.optim.batch_size * self.dist.world_size
+        last_time = time.perf_counter()
+        try:
+            for batch in loader:
+                stats = self._train_step(batch)
+                self.step += 1
+                now = time.perf_counter()
+                stats["pairs_per_s"] = pairs_per_step / max(now - last_time, 1e-9)
+                last_time = now
+                bar.update(1)
+                bar.set_postfix(loss=f"{stats['loss']:.3f}", iou=f"{stats['iou']:.2f}",
+                                lam=f"{stats['lambda_mi']:.3f}", pairs_s=f"{stats['pairs_per_s']:.1f}")
+                if writer is not None and (self.step % self.cfg.log_every == 0 or self.step == self.total_steps):
+                    writer.writerow({"step": self.step, "epoch": self.step / self.steps_per_epoch,
+                                     "lr": self.optimizer.param_groups[1]["lr"], **stats})
+                    metrics_file.flush()
+                if self.dist.main and self.step % self.cfg.checkpoint_every == 0:
+                    self.save(self.output / "last.pt")
+        finally:
+            bar.close()
+            if writer is not None:
+                metrics_file.close()
+        (self.output / f"weights_rank{self.dist.rank}.sha256").write_text(weights_digest(self.model) + "\n")
+        if not self.dist.main:
+            return None
+        self.save(self.output / "last.pt")
+        final = save_checkpoint(self.output / "model.pt", self.model, self._metadata())
+        log.info("wrote %s (%d steps)", final, self.step)
+        return final
+
+    def _train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        factor = self._lr_factor(self.step)
+        for group in self.optimizer.param_groups:
+            group["lr"] = group["base_lr"] * factor
+        batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+        with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.use_amp):
+            loss, stats = self.train_module(batch, self._mi_weight)
+        finite_or_raise(loss, self.step)
+        self.optimizer.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        if self.cfg.optim.grad_clip > 0:
+            self.scaler.unscale_(self.optimizer)
+            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.optim.grad_clip)
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        stats.setdefault("mi_estimate", float("nan"))
+        return stats
