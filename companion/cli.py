@@ -9,9 +9,9 @@ import sys
 
 from tracker.errors import StatrackError
 
-from .commands import bench, demo, energy, train
+from .commands import bench, demo, energy, eval as eval_command, train
 
-SUBCOMMANDS = (demo, train, energy, bench)
+SUBCOMMANDS = (demo, train, eval_command, energy, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

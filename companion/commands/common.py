@@ -21,36 +21,10 @@ class CommandError(StatrackError, RuntimeError):
 
 def build_tracker(spec: str, checkpoint: str | None = None, mode: str = "integer"):
     """'statrack' | 'statrack_s' | any named config | a model-config YAML | a checkpoint path | 'opencv-<kind>'."""
-    from tracker.baselines import OpenCVTracker
-    from tracker.checkpoint import CheckpointError
-    from tracker.config import ConfigError, load_model_config, named_configs
-    from tracker.model import build_model
-    from tracker.runtime import RuntimeConfig, SpikingTracker
+    from tracker.factory import create_tracker
+    from tracker.runtime import RuntimeConfig
 
-    if spec.startswith("opencv-"):
-        try:
-            return OpenCVTracker(spec)
-        except ValueError as exc:
-            raise CommandError(str(exc)) from None
-    runtime = RuntimeConfig(mode=mode)
-    if not checkpoint and Path(spec).suffix in {".yaml", ".yml"}:
-        try:
-            return SpikingTracker(build_model(load_model_config(spec)), runtime)
-        except ConfigError as exc:
-            raise CommandError(str(exc)) from None
-    path = checkpoint or (spec if Path(spec).suffix in {".pt", ".pth", ".ckpt"} or Path(spec).is_file() else None)
-    if path:
-        try:
-            return SpikingTracker.from_checkpoint(path, runtime)
-        except CheckpointError as exc:
-            raise CommandError(str(exc)) from None
-    if spec not in named_configs():
-        raise CommandError(f"unknown tracker {spec!r}: use a model ({', '.join(named_configs())}), "
-                           "a checkpoint file, or opencv-mil")
-    try:
-        return SpikingTracker(build_model(spec), runtime)
-    except ConfigError as exc:
-        raise CommandError(str(exc)) from None
+    return create_tracker(spec, checkpoint, RuntimeConfig(mode=mode))
 
 
 def image_files(folder: str | Path) -> list[Path]:

@@ -1,0 +1,78 @@
+"""`statrack eval`: one-pass evaluation of trackers on a benchmark, with tables, plots and JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .common import CommandError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="one-pass evaluation on a benchmark (success/precision, table, plots)",
+                       description="Runs each tracker over the benchmark (resuming finished sequences), then scores "
+                                   "them like the OTB/UAV toolkits and writes table.md, table.csv, report.json and "
+                                   "plots under --out.")
+    p.add_argument("--dataset", required=True, help="otb, dtb70, sot-train, uav123, uav123_10fps, uav20l, visdrone, "
+                   "uavdt, uavtrack112, or synthetic")
+    p.add_argument("--root", help="benchmark folder (not for synthetic)")
+    p.add_argument("--tracker", action="append", required=True,
+                   help="statrack, statrack_s, a checkpoint, opencv-mil, ... (repeat to compare in one run)")
+    p.add_argument("--checkpoint", help="weights for the spiking trackers named by --tracker")
+    p.add_argument("--out", required=True, help="output folder (results/, plots/, tables, report.json)")
+    p.add_argument("--sequences", help="comma-separated subset of sequence names")
+    p.add_argument("--seeds", default="5000-5029", help="synthetic: seed range A-B (inclusive) or list")
+    p.add_argument("--frames", type=int, default=120, help="synthetic: frames per sequence")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (one sequence each)")
+    p.add_argument("--mode", choices=["integer", "spikes"], default="integer")
+    p.add_argument("--json", action="store_true", help="print the JSON report")
+    p.set_defaults(run=run)
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        if "-" in text:
+            a, b = (int(v) for v in text.split("-", 1))
+            return list(range(a, b + 1))
+        return [int(v) for v in text.split(",") if v]
+    except ValueError:
+        raise CommandError(f"--seeds must be A-B or a comma list of integers, got {text!r}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from training.datasets.benchmarks import load_benchmark, synthetic_sequences
+    from training.evaluate import TrackerSpec, run_benchmark
+    from training.report import analyse, table_rows
+
+    names = [s for s in (args.sequences or "").split(",") if s] or None
+    if args.dataset == "synthetic":
+        sequences = synthetic_sequences(_seeds(args.seeds), args.frames)
+        if names:
+            sequences = [s for s in sequences if s.name in names]
+    else:
+        if not args.root:
+            raise CommandError(f"--root is required for {args.dataset}")
+        sequences = load_benchmark(args.dataset, args.root, names)
+    if not sequences:
+        raise CommandError("no sequences to evaluate")
+    specs = [TrackerSpec(t, None if t.startswith("opencv-") else args.checkpoint, args.mode) for t in args.tracker]
+    labels = [s.label for s in specs]
+    if len(set(labels)) != len(labels):
+        raise CommandError(f"two trackers would share a result folder: {labels}")
+    from tracker.factory import create_tracker
+
+    for spec in specs:  # fail fast, before any worker starts, on a bad name or checkpoint
+        create_tracker(spec.name, spec.checkpoint)
+    run_benchmark(specs, sequences, args.out, workers=args.workers, progress=not args.json)
+    report = analyse(args.out, args.dataset, sequences, labels)
+    if args.json:
+        sys.stdout.write(json.dumps(report, indent=2) + "\n")
+    else:
+        print(f"{args.dataset}: {len(sequences)} sequences")
+        print(f"{'tracker':24s} {'Prec.':>6s} {'Succ.':>6s} {'NPrec.':>6s} {'FPS':>7s} {'mJ':>8s}")
+        for r in table_rows(report):
+            print(f"{r['tracker']:24s} {r['prec']:>6s} {r['succ']:>6s} {r['norm_prec']:>6s} {r['fps']:>7s} "
+                  f"{r['energy_mj']:>8s}")
+        print(f"wrote {args.out}/table.md, table.csv, report.json and plots/")
+    return 0

@@ -1,0 +1,146 @@
+"""One-pass evaluation (OPE): run trackers over a benchmark, one result file per sequence;
+analysis reads only those files (CONVENTIONS 7).
+
+Results: <out>/results/<tracker>/<seq>.txt (one x,y,w,h line per frame, 0-based pixels, the
+format published raw results use) and <seq>.json (per-frame times, firing rate and energy for
+spiking trackers). The .json is written last, atomically: a sequence with one is finished and
+a rerun skips it, so an interrupted run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .datasets.benchmarks import BenchmarkSequence
+from .metrics import valid_ground_truth
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrackerSpec:
+    """What a worker process needs to build a tracker (picklable)."""
+
+    name: str
+    checkpoint: str | None = None
+    mode: str = "integer"
+    path: str = "reference"
+
+    @property
+    def label(self) -> str:
+        if self.checkpoint:
+            return Path(self.checkpoint).stem
+        return Path(self.name).stem if Path(self.name).suffix else self.name
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def result_paths(out: Path, tracker: str, sequence: str) -> tuple[Path, Path]:
+    folder = out / "results" / tracker
+    return folder / f"{sequence}.txt", folder / f"{sequence}.json"
+
+
+def first_valid_frame(gt: np.ndarray) -> int:
+    valid = np.flatnonzero(valid_ground_truth(gt))
+    if valid.size == 0:
+        raise ValueError("no frame with a ground-truth box to initialise on")
+    return int(valid[0])
+
+
+def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: int = 0,
+                 show_frames: bool = False) -> dict:
+    """Track one sequence from its first annotated frame; write and return its record."""
+    import torch
+
+    from tracker.energy import EnergyMeter
+    from tracker.factory import create_tracker
+    from tracker.runtime import RuntimeConfig
+
+    if threads:
+        torch.set_num_threads(threads)
+    tracker = create_tracker(spec.name, spec.checkpoint, RuntimeConfig(mode=spec.mode, path=spec.path))
+    start = first_valid_frame(seq.ground_truth)
+    boxes = np.full((len(seq), 4), np.nan)
+    boxes[start] = seq.ground_truth[start]
+    times, valid = [], []
+    meter = EnergyMeter(tracker.model) if hasattr(tracker, "model") else contextlib.nullcontext()
+    with meter:
+        tracker.init(seq.frame(start), tuple(seq.ground_truth[start]))
+        frames = range(start + 1, len(seq))
+        for i in tqdm(frames, desc=seq.name, unit="frame", leave=False, disable=not show_frames):
+            result = tracker.update(seq.frame(i))
+            boxes[i] = result.box
+            times.append(result.timing_ms.get("total", float("nan")))
+            valid.append(result.valid)
+    for i in range(start):  # before the target first appears: the toolkits score nothing here
+        boxes[i] = seq.ground_truth[start]
+    record = {"tracker": spec.label, "sequence": seq.name, "frames": len(seq), "init_frame": start,
+              "median_ms": float(np.median(times)) if times else float("nan"),
+              "fps": float(1e3 / np.median(times)) if times else float("nan"),
+              "invalid_outputs": int(len(valid) - sum(valid)), "times_ms": [round(t, 3) for t in times]}
+    if isinstance(meter, EnergyMeter):
+        energy = meter.report()
+        record.update(energy_mj=energy.energy_mj, ann_energy_mj=energy.ann_energy_mj,
+                      mean_firing_rate=energy.mean_firing_rate)
+    txt, js = result_paths(out, spec.label, seq.name)
+    txt.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_write(txt, "\n".join(",".join(f"{v:.2f}" for v in row) for row in boxes) + "\n")
+    _atomic_write(js, json.dumps(record))
+    return record
+
+
+def _worker(args: tuple) -> dict:
+    spec, seq, out, threads = args
+    return run_sequence(spec, seq, out, threads)
+
+
+def run_benchmark(specs: list[TrackerSpec], sequences: list[BenchmarkSequence], out: str | Path,
+                  workers: int = 1, progress: bool = True) -> None:
+    """Run every tracker on every unfinished sequence, in `workers` processes."""
+    out = Path(out)
+    todo = [(spec, seq) for spec in specs for seq in sequences if not result_paths(out, spec.label, seq.name)[1].exists()]
+    done = len(specs) * len(sequences) - len(todo)
+    if done:
+        log.info("resuming: %d of %d tracker-sequence runs already finished", done, len(specs) * len(sequences))
+    bar = tqdm(total=len(specs) * len(sequences), initial=done, desc="sequences", unit="seq", disable=not progress)
+    t0 = time.perf_counter()
+    try:
+        if workers <= 1:
+            for spec, seq in todo:
+                run_sequence(spec, seq, out, show_frames=progress)
+                bar.update(1)
+        else:
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+                futures = [pool.submit(_worker, (spec, seq, out, threads)) for spec, seq in todo]
+                for future in as_completed(futures):
+                    future.result()
+                    bar.update(1)
+    finally:
+        bar.close()
+    log.info("ran %d sequences in %.1f s", len(todo), time.perf_counter() - t0)
+
+
+def read_results(out: str | Path, tracker: str, sequence: str) -> tuple[np.ndarray, dict]:
+    txt, js = result_paths(Path(out), tracker, sequence)
+    if not js.exists():
+        raise FileNotFoundError(f"no finished result for {tracker} on {sequence} in {out}")
+    boxes = np.loadtxt(txt, delimiter=",", ndmin=2)
+    return boxes, json.loads(js.read_text())
