@@ -9,9 +9,9 @@ import sys
 
 from tracker.errors import StatrackError
 
-from .commands import bench, demo, energy, eval as eval_command, train
+from .commands import bench, demo, energy, eval as eval_command, sim, train
 
-SUBCOMMANDS = (demo, train, eval_command, energy, bench)
+SUBCOMMANDS = (demo, sim, train, eval_command, energy, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,14 +1,25 @@
 """STATrack: the fully spiking tracker, its runtime, checkpoints and energy estimate.
 
-Knows nothing of MAVLink or training loops (DESIGN.md).
+Knows nothing of MAVLink or training loops (DESIGN.md). Names are imported lazily so that
+light users (the CLI's argument parsing, `tracker.errors`) do not pay for importing torch.
 """
 
-from .base import Tracker, TrackerInputError, TrackResult, iou
-from .config import ConfigError, ModelConfig, get_config, named_configs
-from .model import STATrack, STATrackOutput, build_model
-from .runtime import RuntimeConfig, SpikingTracker
+from __future__ import annotations
 
-__all__ = [
-    "ConfigError", "ModelConfig", "STATrack", "STATrackOutput", "RuntimeConfig", "SpikingTracker",
-    "Tracker", "TrackerInputError", "TrackResult", "build_model", "get_config", "iou", "named_configs",
-]
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "Tracker": "base", "TrackerInputError": "base", "TrackResult": "base", "iou": "base",
+    "ConfigError": "config", "ModelConfig": "config", "get_config": "config", "named_configs": "config",
+    "STATrack": "model", "STATrackOutput": "model", "build_model": "model",
+    "RuntimeConfig": "runtime", "SpikingTracker": "runtime",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module 'tracker' has no attribute {name!r}")

@@ -1,0 +1,469 @@
+"""The embedded autopilot: a separate process that speaks MAVLink 2 on UDP or TCP the way PX4
+SITL or ArduPilot SITL does, so MAVSDK and pymavlink clients fly it unchanged.
+
+Defaults follow the real SITLs (REFERENCE-mavlink §2.2, §3.5, §9): PX4 sends to UDP
+127.0.0.1:14540 (a client listens with udpin://0.0.0.0:14540) and streams telemetry at once;
+ArduPilot serves TCP 5760 and sends only HEARTBEAT until a client asks for messages with
+MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM. Simulated time can run faster than wall
+time (`speed`); every rate and timeout is in simulated time, as in SITL.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import signal
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
+
+from .autopilot import ArduCopter, Behaviour, decode_setpoint, make_personality  # noqa: E402
+from .physics import Multicopter, VehicleLimits  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+EARTH_RADIUS = 6378137.0
+DEFAULT_URLS = {"px4": ["udpout:127.0.0.1:14540"], "ardupilot": ["tcpin:0.0.0.0:5760"]}
+DEFAULT_HOME = {"px4": (47.397742, 8.545594, 488.0), "ardupilot": (-35.363261, 149.165230, 584.0)}
+
+M = mav  # message and enum ids
+PX4_DEFAULT_STREAMS_HZ = {
+    M.MAVLINK_MSG_ID_SYS_STATUS: 2.0, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 20.0, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 20.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 20.0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0, M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+}
+# REQUEST_DATA_STREAM groups as ArduPilot maps them.
+DATA_STREAMS = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: [M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT],
+    M.MAV_DATA_STREAM_POSITION: [M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED],
+    M.MAV_DATA_STREAM_EXTRA1: [M.MAVLINK_MSG_ID_ATTITUDE],
+    M.MAV_DATA_STREAM_EXTRA2: [M.MAVLINK_MSG_ID_VFR_HUD],
+    M.MAV_DATA_STREAM_EXTRA3: [M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                               M.MAVLINK_MSG_ID_SYSTEM_TIME],
+}
+SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+           | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
+           | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+           | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+           | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+           | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_AHRS)
+
+
+@dataclass
+class SimConfig:
+    autopilot: str = "px4"
+    urls: list[str] = field(default_factory=list)
+    speed: float = 1.0
+    seed: int = 0
+    physics_hz: float = 100.0
+    boot_time_s: float | None = None
+    home: tuple[float, float, float] | None = None
+    wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sysid: int = 1
+    compid: int = 1
+
+    def resolved_urls(self) -> list[str]:
+        return self.urls or list(DEFAULT_URLS[self.autopilot])
+
+    def resolved_home(self) -> tuple[float, float, float]:
+        return self.home or DEFAULT_HOME[self.autopilot]
+
+
+class Link:
+    """One MAVLink endpoint with its own message intervals (as each SITL link has)."""
+
+    def __init__(self, url: str, sysid: int, compid: int, streams_hz: dict[int, float]) -> None:
+        self.url = url
+        self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid, autoreconnect=True)
+        self.intervals: dict[int, float] = {mid: 1.0 / hz for mid, hz in streams_hz.items()}
+        self.next_due: dict[int, float] = {}
+        self.bad_packets = 0
+
+    def set_rate(self, msg_id: int, interval_s: float | None) -> None:
+        if interval_s is None:
+            self.intervals.pop(msg_id, None)
+        else:
+            self.intervals[msg_id] = interval_s
+        self.next_due.pop(msg_id, None)
+
+
+class VehicleSimulator:
+    def __init__(self, config: SimConfig) -> None:
+        self.cfg = config
+        wind = config.wind_ned
+        limits = VehicleLimits(drag=0.3 if any(wind) else 0.0)
+        self.vehicle = Multicopter(limits, wind)
+        self.autopilot = make_personality(config.autopilot, self.vehicle, config.boot_time_s)
+        self.home = config.resolved_home()
+        self.now = 0.0  # simulated seconds since boot
+        self.rng = np.random.default_rng(config.seed)
+        self.params: dict[str, float] = self._default_params()
+        default_streams = PX4_DEFAULT_STREAMS_HZ if config.autopilot == "px4" else {}
+        self.links = [Link(u, config.sysid, config.compid, default_streams) for u in config.resolved_urls()]
+        self.running = False
+        self._last_heartbeat = -math.inf
+        self._events_seen = 0
+        self.senders: dict[int, Callable[[Link], None]] = {
+            M.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status, M.MAVLINK_MSG_ID_SYSTEM_TIME: self._send_system_time,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self._send_gps, M.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude,
+            M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._send_attitude_quaternion,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._send_local_position,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._send_global_position,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._send_home, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_ext_state,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._send_battery, M.MAVLINK_MSG_ID_VFR_HUD: self._send_vfr_hud,
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
+        }
+
+    def _default_params(self) -> dict[str, float]:
+        if self.cfg.autopilot == "px4":
+            return {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5.0, "MIS_TAKEOFF_ALT": 2.5, "MPC_XY_VEL_MAX": 12.0,
+                    "RTL_RETURN_ALT": 30.0, "NAV_DLL_ACT": 0.0, "COM_RC_IN_MODE": 4.0, "COM_DISARM_PRFLT": 10.0}
+        return {"GUID_TIMEOUT": 3.0, "WPNAV_SPEED": 1000.0, "RTL_ALT": 1500.0, "LAND_SPEED": 50.0,
+                "DISARM_DELAY": 10.0, "FENCE_ENABLE": 0.0, "SYSID_THISMAV": float(self.cfg.sysid)}
+
+    def _apply_params(self) -> None:
+        ap, p = self.autopilot, self.params
+        if self.cfg.autopilot == "px4":
+            ap.offboard_loss_s = p["COM_OF_LOSS_T"]
+            ap.rtl_altitude = p["RTL_RETURN_ALT"]
+            ap.disarm_delay_s = p["COM_DISARM_PRFLT"]
+        else:
+            ap.guid_timeout_s = p["GUID_TIMEOUT"]
+            ap.rtl_altitude = p["RTL_ALT"] / 100.0
+            ap.land_speed = p["LAND_SPEED"] / 100.0
+            ap.disarm_delay_s = p["DISARM_DELAY"]
+
+    # -- geometry ----------------------------------------------------------------------------
+    def global_position(self) -> tuple[float, float, float]:
+        lat0, lon0, alt0 = self.home
+        n, e, d = self.vehicle.state.position_ned
+        lat = lat0 + math.degrees(n / EARTH_RADIUS)
+        lon = lon0 + math.degrees(e / (EARTH_RADIUS * math.cos(math.radians(lat0))))
+        return lat, lon, alt0 - d
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int(self.now * 1000) & 0xFFFFFFFF
+
+    # -- main loop ---------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None) -> None:
+        self.running = True
+        dt = 1.0 / self.cfg.physics_hz
+        wall_start = time.monotonic()
+        log.info("%s simulator up on %s (speed x%g, armable after %.0f s simulated)", self.cfg.autopilot,
+                 ", ".join(link.url for link in self.links), self.cfg.speed, self.autopilot.boot_time_s)
+        try:
+            while self.running and (duration_s is None or self.now < duration_s):
+                self.poll()
+                self.step(dt)
+                self.stream()
+                delay = wall_start + self.now / self.cfg.speed - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+        finally:
+            for link in self.links:
+                try:
+                    link.conn.close()
+                except OSError:
+                    pass
+            log.info("simulator stopped at t=%.1f s", self.now)
+
+    def stop(self, *_: Any) -> None:
+        self.running = False
+
+    def step(self, dt: float) -> None:
+        ap = self.autopilot
+        ap.watchdog(self.now)
+        command = ap.command(self.now)
+        self.vehicle.step(dt, command, ap.armed)
+        ap.after_step(self.now)
+        self.now += dt
+        while self._events_seen < len(ap.events):
+            log.info("t=%.1f %s", self.now, ap.events[self._events_seen])
+            self._events_seen += 1
+
+    def poll(self) -> None:
+        for link in self.links:
+            for _ in range(200):
+                try:
+                    msg = link.conn.recv_msg()
+                except (OSError, ValueError) as exc:  # a reset TCP peer, an unparsable datagram
+                    log.debug("receive error on %s: %s", link.url, exc)
+                    break
+                if msg is None:
+                    break
+                if msg.get_type() == "BAD_DATA":
+                    link.bad_packets += 1
+                    continue
+                try:
+                    self.handle(link, msg)
+                except Exception as exc:  # malformed fields must never stop the vehicle
+                    log.warning("ignored %s from %s: %s", msg.get_type(), link.url, exc)
+
+    def stream(self) -> None:
+        if self.now - self._last_heartbeat >= 1.0:
+            self._last_heartbeat = self.now
+            for link in self.links:
+                self._safe_send(link, self._send_heartbeat)
+        for link in self.links:
+            for msg_id, interval in list(link.intervals.items()):
+                due = link.next_due.get(msg_id, self.now)
+                if self.now + 1e-9 >= due:
+                    link.next_due[msg_id] = max(due + interval, self.now)
+                    sender = self.senders.get(msg_id)
+                    if sender:
+                        self._safe_send(link, sender)
+
+    @staticmethod
+    def _safe_send(link: Link, sender: Callable[[Link], None]) -> None:
+        try:
+            sender(link)
+        except OSError as exc:  # nobody listening yet, a TCP client gone
+            log.debug("send on %s failed: %s", link.url, exc)
+
+    # -- incoming ----------------------------------------------------------------------------
+    def _for_us(self, msg) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.cfg.sysid) and tc in (0, self.cfg.compid)
+
+    def handle(self, link: Link, msg) -> None:
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._for_us(msg):
+                self._command(link, msg, kind)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if self._for_us(msg):
+                sp = decode_setpoint(msg, self.now, self.vehicle)
+                if sp is not None and self.autopilot.accept_setpoint(sp):
+                    self.autopilot.on_setpoint(sp, self.now)
+        elif kind == "SET_MODE":
+            if msg.target_system in (0, self.cfg.sysid):
+                result = self.autopilot.set_mode_from_custom(int(msg.custom_mode), self.now) \
+                    if msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else M.MAV_RESULT_UNSUPPORTED
+                if isinstance(self.autopilot, ArduCopter):
+                    self._ack(link, M.MAVLINK_MSG_ID_SET_MODE, result, msg)
+        elif kind == "REQUEST_DATA_STREAM":
+            if msg.target_system in (0, self.cfg.sysid):
+                self._data_stream(link, msg)
+        elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+            if self._for_us(msg):
+                self._param(link, msg, kind)
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:
+                link.conn.mav.timesync_send(int(self.now * 1e9), msg.ts1)
+
+    def _ack(self, link: Link, command: int, result: int, msg) -> None:
+        link.conn.mav.command_ack_send(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _command(self, link: Link, msg, kind: str) -> None:
+        cmd = int(msg.command)
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if kind == "COMMAND_LONG":
+            p += [msg.param5, msg.param6, msg.param7]
+        else:
+            p += [msg.x / 1e7, msg.y / 1e7, msg.z]
+        result = self._execute(link, cmd, p)
+        log.debug("command %d %s from %d/%d -> result %d", cmd, [round(v, 3) for v in p], msg.get_srcSystem(),
+                  msg.get_srcComponent(), result)
+        self._ack(link, cmd, result, msg)
+
+    def _execute(self, link: Link, cmd: int, p: list[float]) -> int:
+        ap, now = self.autopilot, self.now
+        px4 = self.cfg.autopilot == "px4"
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] >= 0.5:
+                return M.MAV_RESULT_ACCEPTED if ap.armed else ap.arm_request(now)
+            if ap.armed and not self.vehicle.state.on_ground and int(p[1]) != 21196:
+                return M.MAV_RESULT_DENIED  # in the air: only a forced disarm
+            ap.disarm("commanded")
+            return M.MAV_RESULT_ACCEPTED
+        if cmd == M.MAV_CMD_NAV_TAKEOFF:
+            default = self.params.get("MIS_TAKEOFF_ALT", 2.5)
+            return ap.takeoff(float(p[6]), now, home_alt=self.home[2], default_alt=default)
+        if cmd == M.MAV_CMD_DO_SET_MODE:
+            return ap.set_mode(int(p[0]), int(p[1]), int(p[2]), now)
+        if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return ap.set_mode_from_custom((4 << 16) | (5 << 24) if px4 else ArduCopter.RTL, now)
+        if cmd == M.MAV_CMD_NAV_LAND:
+            return ap.set_mode_from_custom((4 << 16) | (6 << 24) if px4 else ArduCopter.LAND, now)
+        if cmd == M.MAV_CMD_NAV_LOITER_UNLIM:
+            return ap.set_mode_from_custom((4 << 16) | (3 << 24) if px4 else ArduCopter.LOITER, now)
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval_us = int(p[0]), float(p[1])
+            if msg_id not in self.senders:
+                return M.MAV_RESULT_DENIED
+            if interval_us < 0:
+                link.set_rate(msg_id, None)
+            elif interval_us == 0:
+                default = PX4_DEFAULT_STREAMS_HZ.get(msg_id) if px4 else None
+                link.set_rate(msg_id, 1.0 / default if default else None)
+            else:
+                link.set_rate(msg_id, interval_us / 1e6)
+            return M.MAV_RESULT_ACCEPTED
+        if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
+            interval = link.intervals.get(int(p[0]))
+            link.conn.mav.message_interval_send(int(p[0]), int(interval * 1e6) if interval else -1)
+            return M.MAV_RESULT_ACCEPTED
+        if cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msg_id = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION if cmd != M.MAV_CMD_REQUEST_MESSAGE else int(p[0])
+            sender = self.senders.get(msg_id)
+            if sender is None:
+                return M.MAV_RESULT_UNSUPPORTED
+            self._safe_send(link, sender)
+            return M.MAV_RESULT_ACCEPTED
+        if cmd in (M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_SET_HOME):
+            return M.MAV_RESULT_ACCEPTED
+        return M.MAV_RESULT_UNSUPPORTED
+
+    def _data_stream(self, link: Link, msg) -> None:
+        streams = list(DATA_STREAMS) if msg.req_stream_id == M.MAV_DATA_STREAM_ALL else [msg.req_stream_id]
+        for stream in streams:
+            for msg_id in DATA_STREAMS.get(stream, []):
+                if msg.start_stop and msg.req_message_rate > 0:
+                    link.set_rate(msg_id, 1.0 / msg.req_message_rate)
+                else:
+                    link.set_rate(msg_id, None)
+
+    def _param(self, link: Link, msg, kind: str) -> None:
+        names = sorted(self.params)
+        if kind == "PARAM_REQUEST_LIST":
+            for i, name in enumerate(names):
+                self._send_param(link, name, i, len(names))
+            return
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        name = name.rstrip("\x00")
+        if kind == "PARAM_REQUEST_READ" and msg.param_index >= 0:
+            if msg.param_index < len(names):
+                self._send_param(link, names[msg.param_index], msg.param_index, len(names))
+            return
+        if name not in self.params:
+            return  # unknown parameters get no answer, as on the real autopilots
+        if kind == "PARAM_SET":
+            value = float(msg.param_value)
+            if not math.isfinite(value):
+                return
+            self.params[name] = value
+            self._apply_params()
+        self._send_param(link, name, names.index(name), len(names))
+
+    def _send_param(self, link: Link, name: str, index: int, count: int) -> None:
+        link.conn.mav.param_value_send(name.encode(), float(self.params[name]), M.MAV_PARAM_TYPE_REAL32, count, index)
+
+    # -- outgoing ----------------------------------------------------------------------------
+    def _send_heartbeat(self, link: Link) -> None:
+        ap = self.autopilot
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if ap.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        status = M.MAV_STATE_ACTIVE if ap.armed else (M.MAV_STATE_STANDBY if ap.ready(self.now) else M.MAV_STATE_BOOT)
+        link.conn.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, ap.autopilot, base, ap.custom_mode, status)
+
+    def _send_sys_status(self, link: Link) -> None:
+        ap = self.autopilot
+        gps_ok = ap.gps_ok(self.now) if isinstance(ap, ArduCopter) else ap.ready(self.now)
+        health = SENSORS if gps_ok else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_GPS
+        prearm = ap.prearm_ok(self.now) if isinstance(ap, ArduCopter) else ap.ready(self.now)
+        if prearm:
+            health |= M.MAV_SYS_STATUS_PREARM_CHECK
+        present = SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK
+        remaining, volts = self._battery()
+        link.conn.mav.sys_status_send(present, present, health, 250, int(volts * 1000), 1000 if ap.armed else 50,
+                                      int(remaining), 0, 0, 0, 0, 0, 0)
+
+    def _battery(self) -> tuple[float, float]:
+        flying = self.now - self.autopilot.armed_at if self.autopilot.armed else 0.0
+        remaining = max(100.0 - flying / 18.0, 0.0)  # about 30 minutes of flight
+        return remaining, 14.8 + 2.0 * remaining / 100.0
+
+    def _send_system_time(self, link: Link) -> None:
+        link.conn.mav.system_time_send(int(time.time() * 1e6), self.time_boot_ms)
+
+    def _send_gps(self, link: Link) -> None:
+        lat, lon, alt = self.global_position()
+        v = self.vehicle.state.velocity_ned
+        fix = 3 if (self.now >= 0.25 * self.autopilot.boot_time_s) else 1
+        cog = int((math.degrees(math.atan2(v[1], v[0])) % 360) * 100)
+        link.conn.mav.gps_raw_int_send(int(self.now * 1e6), fix, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+                                       80, 120, int(np.hypot(v[0], v[1]) * 100), cog, 12)
+
+    def _send_attitude(self, link: Link) -> None:
+        s = self.vehicle.state
+        link.conn.mav.attitude_send(self.time_boot_ms, s.roll, s.pitch, s.yaw, s.roll_rate, s.pitch_rate, s.yaw_rate)
+
+    def _send_attitude_quaternion(self, link: Link) -> None:
+        s = self.vehicle.state
+        cr, sr = math.cos(s.roll / 2), math.sin(s.roll / 2)
+        cp, sp = math.cos(s.pitch / 2), math.sin(s.pitch / 2)
+        cy, sy = math.cos(s.yaw / 2), math.sin(s.yaw / 2)
+        q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+             cr * cp * sy - sr * sp * cy)
+        link.conn.mav.attitude_quaternion_send(self.time_boot_ms, *q, s.roll_rate, s.pitch_rate, s.yaw_rate)
+
+    def _send_local_position(self, link: Link) -> None:
+        s = self.vehicle.state
+        link.conn.mav.local_position_ned_send(self.time_boot_ms, *(float(v) for v in s.position_ned),
+                                              *(float(v) for v in s.velocity_ned))
+
+    def _send_global_position(self, link: Link) -> None:
+        s = self.vehicle.state
+        lat, lon, alt = self.global_position()
+        v = s.velocity_ned * 100
+        heading = int((math.degrees(s.yaw) % 360) * 100)
+        link.conn.mav.global_position_int_send(self.time_boot_ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+                                               int(s.altitude_m * 1000), int(v[0]), int(v[1]), int(v[2]), heading)
+
+    def _send_home(self, link: Link) -> None:
+        lat, lon, alt = self.home
+        link.conn.mav.home_position_send(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0.0, 0.0, 0.0,
+                                         [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+    def _send_ext_state(self, link: Link) -> None:
+        ap, s = self.autopilot, self.vehicle.state
+        if not ap.armed or (s.on_ground and ap.behaviour != Behaviour.TAKEOFF):
+            landed = M.MAV_LANDED_STATE_ON_GROUND
+        elif ap.behaviour == Behaviour.TAKEOFF:
+            landed = M.MAV_LANDED_STATE_TAKEOFF
+        elif ap.behaviour == Behaviour.LAND:
+            landed = M.MAV_LANDED_STATE_LANDING
+        else:
+            landed = M.MAV_LANDED_STATE_IN_AIR
+        link.conn.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, landed)
+
+    def _send_battery(self, link: Link) -> None:
+        remaining, volts = self._battery()
+        cells = [int(volts * 1000 / 4)] * 4 + [65535] * 6
+        link.conn.mav.battery_status_send(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, cells,
+                                          1000 if self.autopilot.armed else 50, -1, -1, int(remaining))
+
+    def _send_vfr_hud(self, link: Link) -> None:
+        s = self.vehicle.state
+        speed = float(np.hypot(*s.velocity_ned[:2]))
+        link.conn.mav.vfr_hud_send(speed, speed, int(math.degrees(s.yaw) % 360), 50 if self.autopilot.armed else 0,
+                                   self.global_position()[2], -float(s.velocity_ned[2]))
+
+    def _send_autopilot_version(self, link: Link) -> None:
+        caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+        version = (1 << 24) | (15 << 16) | 255 if self.cfg.autopilot == "px4" else (4 << 24) | (5 << 16) | 255
+        link.conn.mav.autopilot_version_send(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                             0x5354415452414B00 + self.cfg.seed)
+
+
+def main(config: SimConfig) -> int:
+    sim = VehicleSimulator(config)
+    signal.signal(signal.SIGTERM, sim.stop)
+    signal.signal(signal.SIGINT, sim.stop)
+    sim.run()
+    return 0

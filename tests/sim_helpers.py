@@ -1,0 +1,96 @@
+"""Start the embedded simulator as a real process on loopback and talk to it with pymavlink."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def simulator(autopilot: str, url: str, log_path: Path, *extra: str):
+    """The simulator process; on exit it is stopped with SIGTERM and must shut down cleanly."""
+    log = open(log_path, "w")
+    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "sim", "--autopilot", autopilot, "--mavlink", url,
+                             *extra], stdout=log, stderr=subprocess.STDOUT)
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            code = proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise AssertionError("the simulator did not stop on SIGTERM")
+        log.close()
+        text = log_path.read_text()
+        assert code == 0, f"simulator exited with {code}:\n{text[-3000:]}"
+        assert "Traceback" not in text, text[-3000:]
+
+
+class Client:
+    """A pymavlink client that acts on the newest state (the queue is drained, §9)."""
+
+    def __init__(self, url: str, sysid: int = 255) -> None:
+        self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=190)
+        self.target = (1, 1)
+
+    def pump(self, seconds: float = 0.0) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            while self.conn.recv_msg() is not None:
+                pass
+            if time.monotonic() >= end:
+                return
+            time.sleep(0.01)
+
+    def wait_heartbeat(self, timeout: float = 15.0):
+        hb = self.conn.wait_heartbeat(timeout=timeout)
+        assert hb is not None, "no heartbeat from the simulator"
+        return hb
+
+    def latest(self, kind: str):
+        self.pump()
+        return self.conn.messages.get(kind)
+
+    def wait_until(self, predicate, timeout: float, step=None, what: str = "condition"):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if step:
+                step()
+            self.pump(0.05)
+            value = predicate()
+            if value:
+                return value
+        raise AssertionError(f"timed out waiting for {what}")
+
+    def command(self, command: int, *params: float, timeout: float = 5.0) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.pump()
+        self.conn.mav.command_long_send(*self.target, command, 0, *p)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+            if ack is not None and ack.command == command:
+                return int(ack.result)
+        raise AssertionError(f"no COMMAND_ACK for command {command}")
+
+    def velocity(self, vx: float, vy: float, vz: float, frame: int = 1, mask: int = 3527, yaw_rate: float = 0.0) -> None:
+        self.conn.mav.set_position_target_local_ned_send(0, *self.target, frame, mask, 0, 0, 0, vx, vy, vz,
+                                                         0, 0, 0, 0, yaw_rate)
+
+    def close(self) -> None:
+        self.conn.close()
