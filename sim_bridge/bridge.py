@@ -1,0 +1,166 @@
+"""The bridge: reads the pose of any MAVLink vehicle (the embedded simulator, PX4 SITL, ArduPilot
+SITL) over its own connection and serves rendered camera frames, stamped at capture, so a
+follow mission can run against a real SITL autopilot that has no camera.
+
+The world runs on the autopilot's boot clock (time_boot_ms), so target motion stays in step
+with simulated time at any SITL speed-up. The bridge asks for ATTITUDE and LOCAL_POSITION_NED
+with MAV_CMD_SET_MESSAGE_INTERVAL (ArduPilot sends nothing unasked) and renders at the pose
+interpolated to the newest telemetry time.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+from .camera import Camera, CameraConfig, Pose, RenderedFrame  # noqa: E402
+from .world import World, WorldConfig  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+
+class BridgeError(RuntimeError):
+    pass
+
+
+@dataclass
+class CapturedFrame:
+    """A frame as a FrameSource hands it on: RGB image, monotonic capture time, and simulator truth."""
+
+    image: np.ndarray
+    capture_time: float
+    sim_time: float
+    truth: object
+    pose: Pose
+
+
+class PoseBuffer:
+    """Recent poses by autopilot time; the newest complete pose, or one interpolated to a time."""
+
+    def __init__(self, maxlen: int = 200) -> None:
+        self.attitude: deque[tuple[float, float, float, float, float]] = deque(maxlen=maxlen)
+        self.position: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=maxlen)
+        self.lock = threading.Lock()
+
+    def add_attitude(self, t: float, roll: float, pitch: float, yaw: float, yaw_rate: float) -> None:
+        with self.lock:
+            self.attitude.append((t, roll, pitch, yaw, yaw_rate))
+
+    def add_position(self, t: float, pos: np.ndarray, vel: np.ndarray) -> None:
+        with self.lock:
+            self.position.append((t, pos, vel))
+
+    def latest(self) -> Pose | None:
+        with self.lock:
+            if not self.attitude or not self.position:
+                return None
+            t_pos, pos, vel = self.position[-1]
+            t = max(t_pos, self.attitude[-1][0])
+            att = self._attitude_at(t)
+        # extrapolate the position to the attitude's time (they arrive at different instants)
+        return Pose(t, pos + vel * (t - t_pos), att[0], att[1], att[2], vel.copy(), att[3])
+
+    def _attitude_at(self, t: float) -> tuple[float, float, float, float]:
+        items = list(self.attitude)
+        if t >= items[-1][0] or len(items) == 1:
+            return items[-1][1:]
+        for i in range(len(items) - 1, 0, -1):
+            (t0, *a0), (t1, *a1) = items[i - 1], items[i]
+            if t0 <= t <= t1:
+                w = (t - t0) / max(t1 - t0, 1e-9)
+                yaw = a0[2] + w * math.atan2(math.sin(a1[2] - a0[2]), math.cos(a1[2] - a0[2]))
+                return (a0[0] + w * (a1[0] - a0[0]), a0[1] + w * (a1[1] - a0[1]), yaw, a1[3])
+        return items[0][1:]
+
+
+class SimCameraBridge:
+    """A FrameSource over MAVLink: `read()` returns the newest rendered frame, never a queue."""
+
+    def __init__(self, url: str, world: World | None = None, camera: CameraConfig | None = None,
+                 telemetry_hz: float = 50.0, target_system: int = 1, seed: int = 0) -> None:
+        self.url = url
+        self.world = world or World.build(WorldConfig(seed=seed))
+        self.camera = Camera(self.world, camera, seed=seed)
+        self.telemetry_hz = telemetry_hz
+        self.target_system = target_system
+        self.poses = PoseBuffer()
+        self.conn = mavutil.mavlink_connection(url, source_system=target_system, source_component=100)
+        self.gimbal_pitch_deg: float | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._receive, name="sim-bridge", daemon=True)
+        self._last_request = -math.inf
+        self._thread.start()
+
+    # -- telemetry ---------------------------------------------------------------------------
+    def _request_streams(self) -> None:
+        for msg_id in (mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+            self.conn.mav.command_long_send(self.target_system, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                            msg_id, 1e6 / self.telemetry_hz, 0, 0, 0, 0, 0)
+
+    def _receive(self) -> None:
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now - self._last_request > 2.0 and (not self.poses.position or not self.poses.attitude):
+                self._last_request = now
+                try:
+                    self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_CAMERA, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                                                 0, 0, 0)
+                    self._request_streams()
+                except OSError:
+                    pass
+            try:
+                msg = self.conn.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED"], blocking=True, timeout=0.1)
+            except (OSError, ValueError) as exc:
+                log.debug("bridge receive error: %s", exc)
+                time.sleep(0.1)
+                continue
+            if msg is None or msg.get_srcSystem() != self.target_system:
+                continue
+            t = msg.time_boot_ms / 1000.0
+            if msg.get_type() == "ATTITUDE":
+                self.poses.add_attitude(t, msg.roll, msg.pitch, msg.yaw, msg.yawspeed)
+            else:
+                self.poses.add_position(t, np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz]))
+
+    def wait_ready(self, timeout: float = 30.0) -> Pose:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            pose = self.poses.latest()
+            if pose is not None:
+                return pose
+            time.sleep(0.05)
+        raise BridgeError(f"no ATTITUDE and LOCAL_POSITION_NED from system {self.target_system} on {self.url} "
+                          f"within {timeout:.0f} s")
+
+    # -- FrameSource -------------------------------------------------------------------------
+    def read(self) -> CapturedFrame | None:
+        pose = self.poses.latest()
+        if pose is None:
+            return None
+        pose.gimbal_pitch_deg = self.gimbal_pitch_deg
+        frame: RenderedFrame = self.camera.render(pose)
+        return CapturedFrame(frame.image, time.monotonic(), pose.time_s, frame.truth, pose)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+    def __enter__(self) -> "SimCameraBridge":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,239 @@
+"""The world outside the drone: a textured ground plane, a target moving by scripted patterns,
+look-alike distractors, occluders (trees, a bridge) and slow lighting change.
+
+Everything is a deterministic function of (seed, simulated time): the world needs no state
+shared with the autopilot, so the camera can render it from the pose of the embedded
+simulator or of a real PX4/ArduPilot SITL, given that autopilot's boot-time clock.
+Coordinates: local NED metres around home (north, east), ground at down = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+PATTERNS = ("mixed", "straight", "turns", "stop-and-go", "random-walk")
+TARGET_KINDS = {"car": (4.5, 1.9), "person": (0.7, 0.7), "boat": (5.5, 2.2)}
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    seed: int = 0
+    duration_s: float = 600.0
+    pattern: str = "mixed"
+    target_kind: str = "car"
+    max_speed: float = 12.0
+    cruise_speed: float = 5.0
+    start_ne: tuple[float, float] = (20.0, 0.0)
+    distractors: int = 1
+    trees: int = 40
+    bridge: bool = True
+    ground_extent_m: float = 256.0
+    ground_px: int = 2048
+    lighting_change: bool = True
+
+    def __post_init__(self) -> None:
+        if self.pattern not in PATTERNS:
+            raise ValueError(f"pattern must be one of {', '.join(PATTERNS)}, got {self.pattern!r}")
+        if self.target_kind not in TARGET_KINDS:
+            raise ValueError(f"target_kind must be one of {', '.join(TARGET_KINDS)}, got {self.target_kind!r}")
+        if not 0 < self.max_speed <= 30:
+            raise ValueError("max_speed must be in (0, 30] m/s")
+
+
+@dataclass(frozen=True)
+class MovingObject:
+    """A flat object on the ground; state(t) interpolates a trajectory sampled at `rate` Hz."""
+
+    length: float
+    width: float
+    texture: np.ndarray  # [h, w, 3] uint8 RGB, long axis along the columns
+    trajectory: np.ndarray  # [K, 5]: north, east, heading, v_north, v_east
+    rate: float
+
+    def state(self, t: float) -> np.ndarray:
+        """(north, east, heading, v_north, v_east) at time t (clamped to the trajectory)."""
+        x = min(max(t * self.rate, 0.0), len(self.trajectory) - 1.000001)
+        i = int(x)
+        a = x - i
+        s = (1 - a) * self.trajectory[i] + a * self.trajectory[i + 1]
+        d_heading = math.atan2(math.sin(self.trajectory[i + 1, 2] - self.trajectory[i, 2]),
+                               math.cos(self.trajectory[i + 1, 2] - self.trajectory[i, 2]))
+        s[2] = self.trajectory[i, 2] + a * d_heading
+        return s
+
+    def corners(self, t: float, height: float = 0.0) -> np.ndarray:
+        """[4, 3] NED corners (front-left, front-right, back-right, back-left) at the object's height."""
+        n, e, h = self.state(t)[:3]
+        c, s = math.cos(h), math.sin(h)
+        fwd, right = np.array([c, s]), np.array([-s, c])
+        hl, hw = self.length / 2, self.width / 2
+        pts = [fwd * hl - right * hw, fwd * hl + right * hw, -fwd * hl + right * hw, -fwd * hl - right * hw]
+        return np.array([[n + p[0], e + p[1], -height] for p in pts])
+
+
+@dataclass(frozen=True)
+class Tree:
+    north: float
+    east: float
+    height: float
+    radius: float
+    colour: tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class Bridge:
+    """A deck at `height` above the ground, `width` wide, crossing the scene along `heading`."""
+
+    north: float
+    east: float
+    heading: float
+    length: float
+    width: float
+    height: float
+
+    def corners(self) -> np.ndarray:
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        fwd, right = np.array([c, s]), np.array([-s, c])
+        hl, hw = self.length / 2, self.width / 2
+        pts = [fwd * hl - right * hw, fwd * hl + right * hw, -fwd * hl + right * hw, -fwd * hl - right * hw]
+        return np.array([[self.north + p[0], self.east + p[1], -self.height] for p in pts])
+
+
+def _noise_texture(rng: np.random.Generator, size: int, scale: int, base: np.ndarray, spread: float) -> np.ndarray:
+    """Smooth noise, mostly in brightness (as vegetation looks) with a little hue variation."""
+    coarse = rng.normal(0.0, 1.0, size=(size // scale + 1, size // scale + 1, 3)).astype(np.float32)
+    coarse[..., 1:] = 0.8 * coarse[..., :1] + 0.2 * coarse[..., 1:]
+    coarse[..., 0] = 0.8 * coarse[..., 0] + 0.2 * coarse[..., 2]
+    smooth = cv2.resize(coarse, (size, size), interpolation=cv2.INTER_CUBIC)
+    return np.clip(base * (1.0 + spread / 100.0 * smooth), 0, 255)
+
+
+def make_ground(rng: np.random.Generator, size: int, extent_m: float) -> np.ndarray:
+    """Grass and fields with roads: multi-scale colour noise, a few field patches and a road grid."""
+    ground = 0.6 * _noise_texture(rng, size, 64, np.array([70.0, 110.0, 60.0]), 25.0)
+    ground += 0.4 * _noise_texture(rng, size, 8, np.array([70.0, 110.0, 60.0]), 30.0)
+    px_per_m = size / extent_m
+    for _ in range(12):  # field patches of other crops
+        x, y = rng.integers(0, size, size=2)
+        w, h = rng.integers(int(10 * px_per_m), int(50 * px_per_m), size=2)
+        colour = rng.uniform([90, 80, 40], [170, 150, 90])
+        cv2.rectangle(ground, (int(x), int(y)), (int(x + w), int(y + h)), colour.tolist(), -1)
+    for k in range(3):  # roads, both directions
+        pos = int(rng.integers(0, size))
+        width = max(int(6 * px_per_m), 2)
+        grey = float(rng.uniform(90, 120))
+        cv2.line(ground, (pos, 0), (pos, size), (grey, grey, grey), width)
+        cv2.line(ground, (0, (pos + size // 3 * (k + 1)) % size), (size, (pos + size // 3 * (k + 1)) % size),
+                 (grey, grey, grey), width)
+    ground += rng.normal(0, 6, size=ground.shape).astype(np.float32)
+    return np.clip(ground, 0, 255).astype(np.uint8)
+
+
+def target_texture(rng: np.random.Generator, kind: str, hue_shift: float = 0.0) -> np.ndarray:
+    """A top view 64 x 32 px: a body colour with a roof/cabin and a front marking."""
+    body = np.array(rng.uniform([120, 20, 20], [230, 80, 80]))
+    body = np.roll(body, int(hue_shift) % 3) if hue_shift else body
+    tex = np.empty((32, 64, 3), np.float32)
+    tex[:] = body
+    tex += rng.normal(0, 8, size=tex.shape)
+    if kind == "car":
+        cv2.rectangle(tex, (18, 5), (44, 26), (body * 0.45).tolist(), -1)  # windows / roof
+        cv2.rectangle(tex, (58, 4), (63, 27), (235, 235, 210), -1)  # bonnet stripe: the front
+    elif kind == "boat":
+        cv2.ellipse(tex, (32, 16), (30, 14), 0, 0, 360, (240, 240, 240), 3)
+        cv2.rectangle(tex, (10, 10), (28, 22), (body * 0.5).tolist(), -1)
+    else:  # person: head and shoulders from above
+        tex[:] = (60, 60, 70)
+        cv2.ellipse(tex, (32, 16), (26, 13), 0, 0, 360, body.tolist(), -1)
+        cv2.circle(tex, (32, 16), 8, (60, 40, 30), -1)
+    return np.clip(tex, 0, 255).astype(np.uint8)
+
+
+def _trajectory(rng: np.random.Generator, cfg: WorldConfig, start: np.ndarray, heading: float, rate: float,
+                pattern: str, cruise: float) -> np.ndarray:
+    """Integrate speed and turn-rate schedules into [K, 5] samples."""
+    steps = int(cfg.duration_s * rate) + 2
+    dt = 1.0 / rate
+    out = np.zeros((steps, 5))
+    pos, speed = start.astype(np.float64).copy(), 0.0
+    segment_left, target_speed, turn_rate = 0.0, cruise, 0.0
+    for k in range(steps):
+        if segment_left <= 0:
+            kind = pattern if pattern != "mixed" else rng.choice(["straight", "turns", "stop-and-go", "random-walk"],
+                                                                 p=[0.35, 0.3, 0.2, 0.15])
+            segment_left = float(rng.uniform(6.0, 15.0))
+            target_speed = float(np.clip(rng.normal(cruise, cruise / 3), 0.5, cfg.max_speed))
+            turn_rate = 0.0
+            if kind == "turns":
+                turn_rate = float(rng.choice([-1, 1]) * rng.uniform(0.1, 0.35))
+            elif kind == "stop-and-go" and rng.uniform() < 0.6:
+                target_speed = 0.0
+                segment_left = float(rng.uniform(3.0, 6.0))
+            elif kind == "random-walk":
+                turn_rate = float(rng.normal(0, 0.3))
+        speed += float(np.clip(target_speed - speed, -3.0 * dt, 2.0 * dt))  # braking 3, accelerating 2 m/s^2
+        if kind == "random-walk":
+            turn_rate = float(np.clip(turn_rate + rng.normal(0, 0.5) * dt, -0.5, 0.5))
+        # stay within reach: steer back towards home beyond 100 m
+        radius = float(np.hypot(*pos))
+        if radius > 100.0:
+            home_bearing = math.atan2(-pos[1], -pos[0])
+            error = math.atan2(math.sin(home_bearing - heading), math.cos(home_bearing - heading))
+            turn_rate = float(np.clip(error, -0.4, 0.4))
+        heading += turn_rate * dt * min(speed / 2.0, 1.0)
+        velocity = speed * np.array([math.cos(heading), math.sin(heading)])
+        out[k] = (pos[0], pos[1], heading, velocity[0], velocity[1])
+        pos = pos + velocity * dt
+        segment_left -= dt
+    return out
+
+
+@dataclass
+class World:
+    config: WorldConfig
+    ground: np.ndarray = field(repr=False)
+    target: MovingObject = field(repr=False)
+    distractors: list[MovingObject] = field(repr=False)
+    trees: list[Tree] = field(repr=False)
+    bridges: list[Bridge] = field(repr=False)
+    light_phase: float = 0.0
+
+    @classmethod
+    def build(cls, config: WorldConfig | None = None) -> "World":
+        cfg = config or WorldConfig()
+        rng = np.random.default_rng([cfg.seed, 7])
+        ground = make_ground(rng, cfg.ground_px, cfg.ground_extent_m)
+        length, width = TARGET_KINDS[cfg.target_kind]
+        rate = 20.0
+        texture = target_texture(rng, cfg.target_kind)
+        start = np.array(cfg.start_ne, dtype=np.float64)
+        target = MovingObject(length, width, texture,
+                              _trajectory(rng, cfg, start, float(rng.uniform(-math.pi, math.pi)), rate, cfg.pattern,
+                                          cfg.cruise_speed), rate)
+        distractors = []
+        for k in range(cfg.distractors):
+            # a look-alike that crosses the target's area: starts 40 m away, heads across it
+            offset = rng.uniform(-math.pi, math.pi)
+            d_start = start + 40.0 * np.array([math.cos(offset), math.sin(offset)])
+            heading = offset + math.pi + rng.uniform(-0.3, 0.3)
+            d_tex = np.clip(texture.astype(np.int16) + rng.integers(-20, 20), 0, 255).astype(np.uint8)
+            distractors.append(MovingObject(length, width, d_tex,
+                                            _trajectory(rng, cfg, d_start, heading, rate, "straight",
+                                                        cfg.cruise_speed * 0.8), rate))
+        trees = [Tree(float(rng.uniform(-120, 120)), float(rng.uniform(-120, 120)), float(rng.uniform(4, 9)),
+                      float(rng.uniform(1.5, 3.5)), tuple(int(v) for v in rng.uniform([20, 60, 20], [50, 110, 45])))
+                 for _ in range(cfg.trees)]
+        bridges = [Bridge(float(rng.uniform(30, 60)), 0.0, float(rng.uniform(0, math.pi)), 300.0, 8.0, 7.0)] \
+            if cfg.bridge else []
+        return cls(cfg, ground, target, distractors, trees, bridges, float(rng.uniform(0, 2 * math.pi)))
+
+    def brightness(self, t: float) -> float:
+        """Slow lighting change (clouds): a factor in about [0.75, 1.15]."""
+        if not self.config.lighting_change:
+            return 1.0
+        return 0.95 + 0.2 * math.sin(2 * math.pi * t / 47.0 + self.light_phase) * math.sin(
+            2 * math.pi * t / 113.0 + 2 * self.light_phase)
