@@ -77,15 +77,17 @@ class Client:
                 return value
         raise AssertionError(f"timed out waiting for {what}")
 
-    def command(self, command: int, *params: float, timeout: float = 5.0) -> int:
+    def command(self, command: int, *params: float, timeout: float = 5.0, tries: int = 3) -> int:
+        """Send and wait for the ACK, resending unanswered commands as MAVSDK does (confirmation counts up)."""
         p = list(params) + [0.0] * (7 - len(params))
         self.pump()
-        self.conn.mav.command_long_send(*self.target, command, 0, *p)
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
-            if ack is not None and ack.command == command:
-                return int(ack.result)
+        for attempt in range(tries):
+            self.conn.mav.command_long_send(*self.target, command, attempt, *p)
+            end = time.monotonic() + timeout / tries
+            while time.monotonic() < end:
+                ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+                if ack is not None and ack.command == command:
+                    return int(ack.result)
         raise AssertionError(f"no COMMAND_ACK for command {command}")
 
     def velocity(self, vx: float, vy: float, vz: float, frame: int = 1, mask: int = 3527, yaw_rate: float = 0.0) -> None:

@@ -33,6 +33,9 @@ def test_garbage_truncated_and_absurd_messages_are_survived(tmp_path):
             client.conn.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", math.nan, 9)
             for _ in range(50):
                 client.conn.write(rng(int.from_bytes(rng(1), "little") + 1))
+            # a random chunk may open a bogus frame of up to 280 bytes that swallows what follows, as on a real
+            # serial link; zero bytes (no start marker) complete it and the parser resynchronises
+            client.conn.write(bytes(300))
             time.sleep(0.5)
             assert proc.poll() is None, "the simulator died"
             # still alive and answering: heartbeats keep coming and a command is acknowledged
