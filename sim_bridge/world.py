@@ -9,6 +9,7 @@ Coordinates: local NED metres around home (north, east), ground at down = 0.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -34,6 +35,7 @@ class WorldConfig:
     ground_extent_m: float = 256.0
     ground_px: int = 2048
     lighting_change: bool = True
+    ground_seed: int | None = None  # None: the world seed; many worlds can share a few grounds (training)
 
     def __post_init__(self) -> None:
         if self.pattern not in PATTERNS:
@@ -133,6 +135,14 @@ def make_ground(rng: np.random.Generator, size: int, extent_m: float) -> np.ndar
     return np.clip(ground, 0, 255).astype(np.uint8)
 
 
+@functools.lru_cache(maxsize=16)
+def ground_texture(seed: int, size: int, extent_m: float) -> np.ndarray:
+    """The ground of a seed (cached: building one is the slow part of a world)."""
+    ground = make_ground(np.random.default_rng([seed, 3]), size, extent_m)
+    ground.setflags(write=False)
+    return ground
+
+
 def target_texture(rng: np.random.Generator, kind: str, hue_shift: float = 0.0) -> np.ndarray:
     """A top view 64 x 32 px: a body colour with a roof/cabin and a front marking."""
     body = np.array(rng.uniform([120, 20, 20], [230, 80, 80]))
@@ -206,7 +216,8 @@ class World:
     def build(cls, config: WorldConfig | None = None) -> "World":
         cfg = config or WorldConfig()
         rng = np.random.default_rng([cfg.seed, 7])
-        ground = make_ground(rng, cfg.ground_px, cfg.ground_extent_m)
+        ground = ground_texture(cfg.seed if cfg.ground_seed is None else cfg.ground_seed, cfg.ground_px,
+                                cfg.ground_extent_m)
         length, width = TARGET_KINDS[cfg.target_kind]
         rate = 20.0
         texture = target_texture(rng, cfg.target_kind)

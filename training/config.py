@@ -22,7 +22,7 @@ from tracker.config import ConfigError
 
 @dataclass(frozen=True)
 class DatasetSpec:
-    """One training source. kind: got10k | lasot | trackingnet | coco | otb | synthetic."""
+    """One training source. kind: got10k | lasot | trackingnet | coco | otb | synthetic | rendered."""
 
     kind: str
     root: str | None = None
@@ -31,9 +31,9 @@ class DatasetSpec:
     sequence_list: str | None = None  # GOT-10k: a file of sequence names (e.g. the vot-train split)
     sequences: tuple[str, ...] | None = None  # LaSOT / OTB: only these
     exclude: tuple[str, ...] = ()  # OTB: leave these out (validation)
-    count: int = 1000  # synthetic: number of sequences
-    first_seed: int = 0  # synthetic: seed of the first sequence
-    frames: int = 60  # synthetic: frames per sequence
+    count: int = 1000  # synthetic / rendered: number of sequences
+    first_seed: int = 0  # synthetic / rendered: seed of the first sequence
+    frames: int = 60  # synthetic / rendered: frames per sequence
 
 
 @dataclass(frozen=True)

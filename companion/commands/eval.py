@@ -15,15 +15,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "them like the OTB/UAV toolkits and writes table.md, table.csv, report.json and "
                                    "plots under --out.")
     p.add_argument("--dataset", required=True, help="otb, dtb70, sot-train, uav123, uav123_10fps, uav20l, visdrone, "
-                   "uavdt, uavtrack112, or synthetic")
+                   "uavdt, uavtrack112, synthetic, or rendered (sim_bridge's camera)")
     p.add_argument("--root", help="benchmark folder (not for synthetic)")
     p.add_argument("--tracker", action="append", required=True,
                    help="statrack, statrack_s, a checkpoint, opencv-mil, ... (repeat to compare in one run)")
     p.add_argument("--checkpoint", help="weights for the spiking trackers named by --tracker")
     p.add_argument("--out", required=True, help="output folder (results/, plots/, tables, report.json)")
     p.add_argument("--sequences", help="comma-separated subset of sequence names")
-    p.add_argument("--seeds", default="5000-5029", help="synthetic: seed range A-B (inclusive) or list")
-    p.add_argument("--frames", type=int, default=120, help="synthetic: frames per sequence")
+    p.add_argument("--seeds", default="5000-5029", help="synthetic / rendered: seed range A-B (inclusive) or list")
+    p.add_argument("--frames", type=int, default=120, help="synthetic / rendered: frames per sequence")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one sequence each)")
     p.add_argument("--mode", choices=["integer", "spikes"], default="integer")
     p.add_argument("--json", action="store_true", help="print the JSON report")
@@ -41,13 +41,14 @@ def _seeds(text: str) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from training.datasets.benchmarks import load_benchmark, synthetic_sequences
+    from training.datasets.benchmarks import load_benchmark, rendered_sequences, synthetic_sequences
     from training.evaluate import TrackerSpec, run_benchmark
     from training.report import analyse, table_rows
 
     names = [s for s in (args.sequences or "").split(",") if s] or None
-    if args.dataset == "synthetic":
-        sequences = synthetic_sequences(_seeds(args.seeds), args.frames)
+    if args.dataset in ("synthetic", "rendered"):
+        make = synthetic_sequences if args.dataset == "synthetic" else rendered_sequences
+        sequences = make(_seeds(args.seeds), args.frames)
         if names:
             sequences = [s for s in sequences if s.name in names]
     else:

@@ -42,7 +42,7 @@ class BenchmarkSequence:
     frames: list[Path] | None
     ground_truth: np.ndarray  # [N, 4] 0-based x, y, w, h; NaN where the target is missing
     attributes: dict[str, bool] = field(default_factory=dict)
-    renderer: SyntheticSequence | None = None
+    renderer: object | None = None  # anything with frame(index) -> RGB (SyntheticSequence, RenderedSequence)
 
     def __post_init__(self) -> None:
         n = len(self.frames) if self.frames is not None else len(self.ground_truth)
@@ -60,6 +60,20 @@ class BenchmarkSequence:
         if self.frames is not None:
             return read_rgb(self.frames[index])
         return self.renderer.frame(index)  # type: ignore[union-attr]
+
+
+def rendered_sequences(seeds: list[int], frames: int = 120) -> list[BenchmarkSequence]:
+    """A benchmark rendered by sim_bridge's world and camera (follow-me views); out-of-view or
+    mostly occluded frames have NaN ground truth and are not scored."""
+    from .rendered import RenderedSequence
+
+    out = []
+    for seed in seeds:
+        seq = RenderedSequence(seed, frames)
+        anno = seq.annotation
+        gt = np.where(anno.visible[:, None], anno.boxes, np.nan)
+        out.append(BenchmarkSequence(f"rendered_{seed:06d}", None, gt, {}, renderer=seq))
+    return out
 
 
 def synthetic_sequences(seeds: list[int], frames: int = 120) -> list[BenchmarkSequence]:

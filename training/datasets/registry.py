@@ -15,7 +15,7 @@ from .otb import OTBFolders
 from .synthetic import SyntheticDataset
 from .trackingnet import TrackingNet
 
-KINDS = ("got10k", "lasot", "trackingnet", "coco", "otb", "synthetic")
+KINDS = ("got10k", "lasot", "trackingnet", "coco", "otb", "synthetic", "rendered")
 
 
 def build_dataset(spec: DatasetSpec) -> SequenceDataset:
@@ -23,6 +23,10 @@ def build_dataset(spec: DatasetSpec) -> SequenceDataset:
         raise ConfigError(f"unknown dataset kind {spec.kind!r}; known: {', '.join(KINDS)}")
     if spec.kind == "synthetic":
         return SyntheticDataset(count=spec.count, first_seed=spec.first_seed, frames=spec.frames)
+    if spec.kind == "rendered":
+        from .rendered import RenderedDataset  # sim_bridge's world and camera
+
+        return RenderedDataset(count=spec.count, first_seed=spec.first_seed, frames=spec.frames)
     if not spec.root:
         raise ConfigError(f"dataset {spec.kind} needs a root folder (data.datasets[].root)")
     root = Path(spec.root).expanduser()
