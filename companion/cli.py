@@ -9,9 +9,9 @@ import sys
 
 from tracker.errors import StatrackError
 
-from .commands import bench, demo, energy, eval as eval_command, sim, train
+from .commands import bench, demo, energy, eval as eval_command, fly, sim, train
 
-SUBCOMMANDS = (demo, sim, train, eval_command, energy, bench)
+SUBCOMMANDS = (fly, sim, demo, train, eval_command, energy, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

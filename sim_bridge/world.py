@@ -36,6 +36,7 @@ class WorldConfig:
     ground_px: int = 2048
     lighting_change: bool = True
     ground_seed: int | None = None  # None: the world seed; many worlds can share a few grounds (training)
+    start_delay_s: float = 0.0  # the target waits this long (autopilot boot and takeoff) before moving
 
     def __post_init__(self) -> None:
         if self.pattern not in PATTERNS:
@@ -166,12 +167,16 @@ def target_texture(rng: np.random.Generator, kind: str, hue_shift: float = 0.0) 
 def _trajectory(rng: np.random.Generator, cfg: WorldConfig, start: np.ndarray, heading: float, rate: float,
                 pattern: str, cruise: float) -> np.ndarray:
     """Integrate speed and turn-rate schedules into [K, 5] samples."""
-    steps = int(cfg.duration_s * rate) + 2
+    steps = int((cfg.duration_s + cfg.start_delay_s) * rate) + 2
     dt = 1.0 / rate
     out = np.zeros((steps, 5))
     pos, speed = start.astype(np.float64).copy(), 0.0
     segment_left, target_speed, turn_rate = 0.0, cruise, 0.0
+    wait_steps = int(cfg.start_delay_s * rate)
     for k in range(steps):
+        if k < wait_steps:
+            out[k] = (pos[0], pos[1], heading, 0.0, 0.0)
+            continue
         if segment_left <= 0:
             kind = pattern if pattern != "mixed" else rng.choice(["straight", "turns", "stop-and-go", "random-walk"],
                                                                  p=[0.35, 0.3, 0.2, 0.15])

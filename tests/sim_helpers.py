@@ -21,8 +21,9 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 
 
 @contextlib.contextmanager
-def simulator(autopilot: str, url: str, log_path: Path, *extra: str):
-    """The simulator process; on exit it is stopped with SIGTERM and must shut down cleanly."""
+def simulator(autopilot: str, url: str, log_path: Path, *extra: str, killed_by_test: bool = False):
+    """The simulator process; on exit it is stopped with SIGTERM and must shut down cleanly
+    (unless the test itself killed it)."""
     log = open(log_path, "w")
     proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "sim", "--autopilot", autopilot, "--mavlink", url,
                              *extra], stdout=log, stderr=subprocess.STDOUT)
@@ -37,7 +38,8 @@ def simulator(autopilot: str, url: str, log_path: Path, *extra: str):
             raise AssertionError("the simulator did not stop on SIGTERM")
         log.close()
         text = log_path.read_text()
-        assert code == 0, f"simulator exited with {code}:\n{text[-3000:]}"
+        if not (killed_by_test and code == -9):
+            assert code == 0, f"simulator exited with {code}:\n{text[-3000:]}"
         assert "Traceback" not in text, text[-3000:]
 
 

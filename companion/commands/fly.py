@@ -1,0 +1,157 @@
+"""`statrack fly`: a follow-target mission, in the embedded simulator (`--sim`) or against
+PX4/ArduPilot SITL or a vehicle (`--connect`). Every run writes a JSON report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .common import CommandError, parse_box
+
+log = logging.getLogger(__name__)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fly", help="fly a follow-target mission (embedded simulator or a real autopilot)",
+                       description="Connect, wait until ready, take off to the follow height, acquire the target, "
+                                   "follow it, and end by hold, return or land. --sim starts the embedded simulator "
+                                   "and its rendered camera; --connect flies SITL or a vehicle.")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--sim", action="store_true", help="start the embedded simulator and camera")
+    where.add_argument("--connect", metavar="URL", help="MAVLink URL of the autopilot (pymavlink form, e.g. "
+                       "udpin:0.0.0.0:14540 for PX4 SITL, tcp:127.0.0.1:5760 for ArduPilot SITL)")
+    p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
+    p.add_argument("--link", choices=["pymavlink"], default="pymavlink", help="client library for the autopilot link")
+    p.add_argument("--source", help="with --connect: camera index, video file, RTSP/HTTP URL or image folder")
+    p.add_argument("--box", help="initial target box x,y,w,h in the first frame (default in --sim: the "
+                   "simulator's announced target)")
+    p.add_argument("--tracker", default="statrack_demo",
+                   help="statrack, statrack_s, statrack_demo, a checkpoint, opencv-mil, or truth (--sim only)")
+    p.add_argument("--checkpoint", help="weights for the spiking tracker")
+    p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
+    p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
+    p.add_argument("--end", choices=["hold", "return", "land"], default="hold", help="how the mission ends")
+    p.add_argument("--no-takeoff", action="store_true", help="the vehicle is already flying")
+    p.add_argument("--height", type=float, default=15.0, help="follow height above home (m)")
+    p.add_argument("--distance", type=float, default=15.0, help="stand-off distance (m)")
+    p.add_argument("--sim-boot-time", type=float, help="simulated seconds until armable (default: the autopilot's)")
+    p.add_argument("--report", default="runs/fly/report.json", help="JSON report path")
+    p.set_defaults(run=run)
+
+
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, str]:
+    """The simulator process with two links: one for the autopilot client, one for the camera bridge."""
+    if args.autopilot == "px4":
+        api, cam = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
+        sim_urls = [f"udpout:127.0.0.1:{api}", f"udpout:127.0.0.1:{cam}"]
+        client_urls = (f"udpin:127.0.0.1:{api}", f"udpin:127.0.0.1:{cam}")
+    else:
+        api, cam = _free_port(socket.SOCK_STREAM), _free_port(socket.SOCK_STREAM)
+        sim_urls = [f"tcpin:127.0.0.1:{api}", f"tcpin:127.0.0.1:{cam}"]
+        client_urls = (f"tcp:127.0.0.1:{api}", f"tcp:127.0.0.1:{cam}")
+    cmd = [sys.executable, "-m", "companion.cli", "--log-level", "WARNING", "sim", "--autopilot", args.autopilot,
+           "--seed", str(args.seed)]
+    for url in sim_urls:
+        cmd += ["--mavlink", url]
+    if args.sim_boot_time is not None:
+        cmd += ["--boot-time", str(args.sim_boot_time)]
+    proc = subprocess.Popen(cmd)
+    time.sleep(0.5 if args.autopilot == "px4" else 1.5)  # TCP servers must be listening before we connect
+    if proc.poll() is not None:
+        raise CommandError(f"the simulator exited at once with status {proc.returncode}")
+    return proc, client_urls[0], client_urls[1]
+
+
+def _tracker(args: argparse.Namespace):
+    from companion.mission import TruthTracker
+    from tracker.factory import create_tracker
+
+    if args.tracker == "truth":
+        if not args.sim:
+            raise CommandError("--tracker truth needs --sim (it uses the simulator's true box)")
+        return TruthTracker()
+    return create_tracker(args.tracker, args.checkpoint)
+
+
+def run(args: argparse.Namespace) -> int:
+    from companion.control import FollowConfig
+    from companion.geometry import CameraModel
+    from companion.mission import Mission, MissionConfig
+    from companion.sources import FolderSource, SimulatedCamera, VideoSource
+    from companion.vehicle.pymavlink_link import PymavlinkLink
+
+    tracker = _tracker(args)
+    log.info("tracker: %s", getattr(tracker, "name", args.tracker))
+    cfg = MissionConfig(seconds=args.seconds, takeoff=not args.no_takeoff, end_action=args.end,
+                        initial_box=parse_box(args.box) if args.box else None,
+                        follow=FollowConfig(standoff_m=args.distance, height_m=args.height),
+                        ready_timeout_s=180.0)
+    sim_proc = None
+    source = link = None
+    try:
+        if args.sim:
+            from sim_bridge.bridge import SimCameraBridge
+            from sim_bridge.camera import CameraConfig
+            from sim_bridge.world import World, WorldConfig
+
+            sim_proc, api_url, cam_url = _start_simulator(args)
+            cam_cfg = CameraConfig()
+            boot = args.sim_boot_time if args.sim_boot_time is not None else (5.0 if args.autopilot == "px4" else 40.0)
+            # the target waits where the camera will look after takeoff, until the vehicle is up
+            world = World.build(WorldConfig(seed=args.seed, start_ne=(args.distance, 0.0),
+                                            start_delay_s=boot + args.height / 1.5 + 8.0,
+                                            duration_s=args.seconds + 120.0))
+            source = SimulatedCamera(SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed))
+            camera = CameraModel(cam_cfg.width, cam_cfg.height, cam_cfg.hfov_deg, cam_cfg.mount_pitch_deg, cam_cfg.gimbal)
+        else:
+            if not args.source or not args.box:
+                raise CommandError("--connect needs --source and --box")
+            api_url = args.connect
+            source = FolderSource(args.source) if Path(args.source).is_dir() else VideoSource(args.source)
+            camera = CameraModel()
+        link = PymavlinkLink(api_url, args.autopilot)
+        mission = Mission(link, source, tracker, camera, cfg)
+        report = mission.run()
+    finally:
+        if link is not None:
+            link.close()
+        if source is not None:
+            source.close()
+        if sim_proc is not None:
+            sim_proc.terminate()
+            try:
+                sim_proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                sim_proc.kill()
+    report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
+                  simulated=bool(args.sim), seed=args.seed)
+    out = Path(args.report)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    d, h = report["distance_error_m"], report["height_error_m"]
+    print(f"end state: {report['end_state']}; frames {report['frames']}, target in view "
+          f"{_pct(report['in_view_fraction'])}, tracker IoU {_num(report['tracker_iou_mean'])}")
+    print(f"distance error mean {_num(d['mean'])} m, RMS {_num(d['rms'])} m; height error RMS {_num(h['rms'])} m; "
+          f"setpoints {report['setpoint_rate_hz']:.1f} Hz; latency p50 {_num(report['latency_ms']['p50'])} ms")
+    print(f"{len(report['safety_events'])} safety events; report: {out}")
+    return 0 if not report["end_state"].startswith("failed") else 1
+
+
+def _num(v) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
+def _pct(v) -> str:
+    return "-" if v is None else f"{100 * v:.1f}%"

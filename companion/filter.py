@@ -1,0 +1,135 @@
+"""Target state: filterpy Kalman filters.
+
+- `BoxFilter`: image-space constant-velocity filter on (cx, cy, w, h): smooths the tracker's
+  box, coasts through short losses, predicts where to look.
+- `GroundFilter`: ground-plane constant-velocity filter on (north, east, v_north, v_east),
+  fed by the camera model; its velocity is the controller's feed-forward.
+Measurements are gated by tracker score and by Mahalanobis distance to the prediction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    min_score: float = 0.3
+    gate_mahalanobis: float = 4.0  # chi-like distance: sqrt(y^T S^-1 y)
+    box_measurement_px: float = 6.0
+    box_accel_px: float = 60.0
+    ground_measurement_m: float = 1.5
+    ground_accel: float = 3.0
+    max_coast_s: float = 2.0
+
+
+def _gate(kf: KalmanFilter, z: np.ndarray) -> float:
+    y = z - kf.H @ kf.x
+    S = kf.H @ kf.P @ kf.H.T + kf.R
+    return float(math.sqrt(max(float(y @ np.linalg.solve(S, y)), 0.0)))
+
+
+class _CVFilter:
+    """Constant-velocity filter on `dims` coordinates with time-varying dt."""
+
+    def __init__(self, dims: int, measurement_std: float, accel_std: float) -> None:
+        self.dims = dims
+        self.accel_std = accel_std
+        self.kf = KalmanFilter(dim_x=2 * dims, dim_z=dims)
+        self.kf.H = np.hstack([np.eye(dims), np.zeros((dims, dims))])
+        self.kf.R = np.eye(dims) * measurement_std ** 2
+        self.time: float | None = None
+        self.last_update: float | None = None
+
+    @property
+    def initialised(self) -> bool:
+        return self.time is not None
+
+    def reset(self, z: np.ndarray, t: float, velocity: np.ndarray | None = None) -> None:
+        self.kf.x = np.concatenate([z, np.zeros(self.dims) if velocity is None else velocity]).astype(float)
+        self.kf.P = np.diag([self.kf.R[0, 0]] * self.dims + [25.0 * self.kf.R[0, 0]] * self.dims)
+        self.time = self.last_update = t
+
+    def predict_to(self, t: float) -> None:
+        if self.time is None or t <= self.time:
+            return
+        dt = t - self.time
+        d = self.dims
+        F = np.eye(2 * d)
+        F[:d, d:] = np.eye(d) * dt
+        q = Q_discrete_white_noise(dim=2, dt=dt, var=self.accel_std ** 2)
+        Q = np.zeros((2 * d, 2 * d))
+        for i in range(d):
+            Q[np.ix_([i, i + d], [i, i + d])] = q
+        self.kf.F, self.kf.Q = F, Q
+        self.kf.predict()
+        self.time = t
+
+    def state_at(self, t: float) -> np.ndarray:
+        """The prediction at t without changing the filter."""
+        if self.time is None:
+            raise RuntimeError("filter not initialised")
+        d = self.dims
+        x = self.kf.x.copy()
+        x[:d] += x[d:] * max(t - self.time, 0.0)
+        return x
+
+
+class BoxFilter(_CVFilter):
+    def __init__(self, cfg: FilterConfig | None = None) -> None:
+        self.cfg = cfg or FilterConfig()
+        super().__init__(4, self.cfg.box_measurement_px, self.cfg.box_accel_px)
+
+    def update(self, box: tuple[float, float, float, float], score: float, t: float) -> bool:
+        """Fuse a tracker box if confident and consistent; returns whether it was accepted."""
+        x, y, w, h = box
+        z = np.array([x + w / 2, y + h / 2, w, h], dtype=float)
+        if not np.isfinite(z).all() or not math.isfinite(score) or w <= 0 or h <= 0:
+            return False
+        if not self.initialised:
+            self.reset(z, t)
+            return True
+        self.predict_to(t)
+        if score < self.cfg.min_score or _gate(self.kf, z) > self.cfg.gate_mahalanobis * 2:
+            return False
+        self.kf.update(z)
+        self.last_update = t
+        return True
+
+    def box_at(self, t: float) -> tuple[float, float, float, float]:
+        cx, cy, w, h = self.state_at(t)[:4]
+        return float(cx - w / 2), float(cy - h / 2), float(w), float(h)
+
+
+class GroundFilter(_CVFilter):
+    def __init__(self, cfg: FilterConfig | None = None) -> None:
+        self.cfg = cfg or FilterConfig()
+        super().__init__(2, self.cfg.ground_measurement_m, self.cfg.ground_accel)
+
+    def update(self, point_ne: np.ndarray, t: float, measurement_std: float | None = None) -> bool:
+        z = np.asarray(point_ne, dtype=float)
+        if not np.isfinite(z).all():
+            return False
+        if measurement_std is not None:
+            self.kf.R = np.eye(2) * max(measurement_std, 0.1) ** 2
+        if not self.initialised:
+            self.reset(z, t)
+            return True
+        self.predict_to(t)
+        if _gate(self.kf, z) > self.cfg.gate_mahalanobis:
+            # a jump this large is a different object or a bad fix: re-seed only after long silence
+            if t - (self.last_update or t) > self.cfg.max_coast_s:
+                self.reset(z, t)
+                return True
+            return False
+        self.kf.update(z)
+        self.last_update = t
+        return True
+
+    def age(self, t: float) -> float:
+        return math.inf if self.last_update is None else t - self.last_update

@@ -1,0 +1,169 @@
+"""Frame sources behind one protocol. Each frame is stamped with its capture time (monotonic
+seconds), and `read()` returns the newest frame only, never a growing queue: a slow tracker
+skips frames instead of falling behind.
+
+- `VideoSource`: OpenCV VideoCapture (device index, file, RTSP/HTTP URL, GStreamer pipeline);
+  a grabber thread keeps the newest frame; a failing source is reopened with back-off.
+- `FolderSource`: an image folder, in name order.
+- `SimulatedCamera`: the sim_bridge camera, reached only through its FrameSource boundary.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp"}
+
+
+class SourceError(RuntimeError):
+    pass
+
+
+@dataclass
+class Frame:
+    image: np.ndarray  # [H, W, 3] uint8 RGB
+    capture_time: float  # time.monotonic() at capture
+    index: int
+    truth: Any = None  # simulator ground truth, when there is one
+    sim_time: float | None = None  # the autopilot's clock at capture (simulated sources)
+
+
+class FrameSource(Protocol):
+    def read(self) -> Frame | None:
+        """The newest frame not returned before, or None if there is none (yet)."""
+
+    def close(self) -> None: ...
+
+
+class VideoSource:
+    """OpenCV VideoCapture with a grabber thread, newest-frame semantics and reopen back-off."""
+
+    def __init__(self, spec: str | int, backoff_s: tuple[float, float] = (0.5, 8.0), loop_files: bool = False) -> None:
+        self.spec = int(spec) if isinstance(spec, str) and spec.isdigit() else spec
+        self.backoff = backoff_s
+        self.loop_files = loop_files
+        self._lock = threading.Lock()
+        self._latest: Frame | None = None
+        self._returned = -1
+        self._count = 0
+        self._stop = threading.Event()
+        self.failures = 0
+        self.ended = False
+        self._thread = threading.Thread(target=self._run, name="video-source", daemon=True)
+        self._thread.start()
+
+    def _open(self) -> cv2.VideoCapture | None:
+        cap = cv2.VideoCapture(self.spec)
+        if not cap.isOpened():
+            cap.release()
+            return None
+        return cap
+
+    def _run(self) -> None:
+        delay = self.backoff[0]
+        cap = None
+        is_file = isinstance(self.spec, str) and Path(self.spec).is_file()
+        while not self._stop.is_set():
+            if cap is None:
+                cap = self._open()
+                if cap is None:
+                    self.failures += 1
+                    log.warning("cannot open video source %r; retrying in %.1f s", self.spec, delay)
+                    self._stop.wait(delay)
+                    delay = min(delay * 2, self.backoff[1])
+                    continue
+                delay = self.backoff[0]
+            ok, bgr = cap.read()
+            stamp = time.monotonic()
+            if not ok or bgr is None or bgr.ndim != 3:
+                cap.release()
+                cap = None
+                if is_file and not self.loop_files:
+                    self.ended = True
+                    return
+                self.failures += 1
+                log.warning("video source %r stopped delivering; reopening", self.spec)
+                continue
+            with self._lock:
+                self._latest = Frame(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), stamp, self._count)
+                self._count += 1
+            if is_file:
+                time.sleep(1.0 / 30.0)  # play files at about real time
+        if cap is not None:
+            cap.release()
+
+    def read(self) -> Frame | None:
+        with self._lock:
+            frame = self._latest
+        if frame is None or frame.index == self._returned:
+            return None
+        self._returned = frame.index
+        return frame
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+class FolderSource:
+    def __init__(self, folder: str | Path) -> None:
+        root = Path(folder)
+        if (root / "img").is_dir():
+            root = root / "img"
+        if not root.is_dir():
+            raise SourceError(f"image folder not found: {root}")
+        self.files = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not self.files:
+            raise SourceError(f"no images in {root}")
+        self._next = 0
+
+    def read(self) -> Frame | None:
+        while self._next < len(self.files):
+            path = self.files[self._next]
+            self._next += 1
+            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if bgr is None:
+                log.warning("skipping unreadable image %s", path)
+                continue
+            return Frame(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), time.monotonic(), self._next - 1)
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+class SimulatedCamera:
+    """Frames rendered by sim_bridge from the vehicle's reported pose (its FrameSource boundary)."""
+
+    def __init__(self, bridge: Any, fps: float = 20.0) -> None:
+        self.bridge = bridge
+        self.period = 1.0 / fps
+        self._last = -float("inf")
+        self._index = 0
+        self.broken = False  # set by tests and fault injection: the camera delivers nothing
+
+    def read(self) -> Frame | None:
+        now = time.monotonic()
+        if self.broken or now - self._last < self.period:
+            return None
+        captured = self.bridge.read()
+        if captured is None:
+            return None
+        self._last = now
+        frame = Frame(captured.image, captured.capture_time, self._index, captured.truth, captured.sim_time)
+        frame.pose = captured.pose  # type: ignore[attr-defined]  # the pose the frame was rendered from
+        self._index += 1
+        return frame
+
+    def close(self) -> None:
+        self.bridge.close()

@@ -1,0 +1,1 @@
+"""Vehicle links: one `VehicleLink` protocol, a pymavlink and a MAVSDK implementation."""

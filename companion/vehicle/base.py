@@ -1,0 +1,69 @@
+"""The `VehicleLink` protocol and the vehicle state the rest of the companion reads.
+
+Units are in the names' sense: metres, seconds, radians, local NED. Times are monotonic
+seconds on the companion's clock (when the message arrived), plus the autopilot's boot clock.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from tracker.errors import StatrackError
+
+
+class LinkError(StatrackError, RuntimeError):
+    """The autopilot refused, did not answer, or the connection failed."""
+
+
+@dataclass
+class VehicleState:
+    position_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+    yaw_rate: float = 0.0
+    armed: bool = False
+    landed: bool = True
+    mode: str = "UNKNOWN"
+    custom_mode: int = 0
+    prearm_ok: bool = False
+    home_amsl_m: float | None = None
+    last_heartbeat: float | None = None
+    position_time: float | None = None
+    attitude_time: float | None = None
+    boot_time_s: float | None = None
+
+    def copy(self) -> "VehicleState":
+        return copy.deepcopy(self)
+
+
+class VehicleLink(Protocol):
+    name: str
+    autopilot: str
+
+    def connect(self, timeout: float = 30.0) -> VehicleState: ...
+
+    def wait_ready(self, timeout: float = 120.0) -> None: ...
+
+    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0) -> None: ...
+
+    def start_follow(self) -> None: ...
+
+    def follow_mode_active(self, state: VehicleState | None = None) -> bool: ...
+
+    def send_velocity(self, north: float, east: float, down: float, yaw_rate: float) -> None: ...
+
+    def snapshot(self) -> VehicleState: ...
+
+    def hold(self) -> int: ...
+
+    def return_home(self) -> int: ...
+
+    def land(self) -> int: ...
+
+    def close(self) -> None: ...

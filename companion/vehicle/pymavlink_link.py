@@ -1,0 +1,263 @@
+"""`VehicleLink` over pymavlink: SET_POSITION_TARGET_LOCAL_NED velocity setpoints to PX4
+(OFFBOARD) or ArduPilot Copter (GUIDED), with the quirks of each (REFERENCE-mavlink §2, §3, §9).
+
+A receiver thread keeps the newest vehicle state (draining the queue, never acting on stale
+messages), collects command ACKs, sends the companion's own HEARTBEAT (onboard controller) at
+1 Hz, and answers the camera-tracking protocol through a handler the mission installs.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import queue
+import threading
+import time
+from typing import Callable
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+
+from .base import LinkError, VehicleState  # noqa: E402
+
+log = logging.getLogger(__name__)
+mav = mavutil.mavlink
+
+VELOCITY_YAW_RATE_MASK = 1479  # use vx, vy, vz and yaw_rate; ignore position, acceleration, yaw
+PX4_OFFBOARD, PX4_AUTO = 6, 4
+PX4_LOITER, PX4_RTL, PX4_LAND = 3, 5, 6
+AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND = 4, 5, 6, 9
+
+
+class PymavlinkLink:
+    name = "pymavlink"
+
+    def __init__(self, url: str, autopilot: str, source_system: int = 1, source_component: int = 191,
+                 target_system: int = 1, telemetry_hz: float = 20.0) -> None:
+        if autopilot not in ("px4", "ardupilot"):
+            raise LinkError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
+        self.url, self.autopilot = url, autopilot
+        self.target = (target_system, 1)
+        self.telemetry_hz = telemetry_hz
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component)
+        except Exception as exc:  # pymavlink raises many types for bad URLs / refused sockets
+            raise LinkError(f"cannot open MAVLink connection {url!r}: {exc}") from None
+        self.state = VehicleState()
+        self._lock = threading.Lock()
+        self._acks: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self.on_message: Callable[[object], None] | None = None  # e.g. camera-tracking commands
+        self.sent_setpoints = 0
+        self._thread = threading.Thread(target=self._receive, name="mavlink-rx", daemon=True)
+        self._thread.start()
+
+    # -- receiving ---------------------------------------------------------------------------
+    def _receive(self) -> None:
+        next_heartbeat = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                next_heartbeat = now + 1.0
+                try:
+                    self.conn.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 mav.MAV_STATE_ACTIVE)
+                except OSError:
+                    pass
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            except (OSError, ValueError) as exc:
+                log.debug("receive error: %s", exc)
+                time.sleep(0.05)
+                continue
+            if msg is None:
+                continue
+            try:
+                self._handle(msg)
+            except Exception as exc:  # a malformed message must not kill the link thread
+                log.warning("ignored %s: %s", msg.get_type(), exc)
+
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        if msg.get_srcSystem() != self.target[0]:
+            return
+        if kind == "COMMAND_ACK":
+            self._acks.put(msg)
+        elif self.on_message is not None and kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self.on_message(msg)
+        if msg.get_srcComponent() != self.target[1]:
+            return
+        now = time.monotonic()
+        with self._lock:
+            st = self.state
+            if kind == "HEARTBEAT" and msg.autopilot != mav.MAV_AUTOPILOT_INVALID:
+                st.last_heartbeat = now
+                st.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+                st.custom_mode = int(msg.custom_mode)
+                st.mode = self._mode_name(int(msg.custom_mode))
+            elif kind == "LOCAL_POSITION_NED":
+                st.position_ned = np.array([msg.x, msg.y, msg.z])
+                st.velocity_ned = np.array([msg.vx, msg.vy, msg.vz])
+                st.position_time = now
+                st.boot_time_s = msg.time_boot_ms / 1000.0
+            elif kind == "ATTITUDE":
+                st.roll, st.pitch, st.yaw, st.yaw_rate = msg.roll, msg.pitch, msg.yaw, msg.yawspeed
+                st.attitude_time = now
+            elif kind == "GLOBAL_POSITION_INT":
+                st.home_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
+            elif kind == "SYS_STATUS":
+                st.prearm_ok = bool(msg.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
+            elif kind == "EXTENDED_SYS_STATE":
+                st.landed = msg.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+
+    def _mode_name(self, custom: int) -> str:
+        if self.autopilot == "px4":
+            main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+            if main == PX4_AUTO:
+                return {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RTL", 6: "LAND"}.get(sub, f"AUTO{sub}")
+            return {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}.get(main, str(main))
+        return {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND",
+                16: "POSHOLD", 17: "BRAKE"}.get(custom, str(custom))
+
+    def snapshot(self) -> VehicleState:
+        with self._lock:
+            return self.state.copy()
+
+    # -- commands ----------------------------------------------------------------------------
+    def command(self, command: int, *params: float, timeout: float = 3.0, tries: int = 3) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(tries):
+            while not self._acks.empty():
+                self._acks.get_nowait()
+            self.conn.mav.command_long_send(*self.target, command, attempt, *p)
+            end = time.monotonic() + timeout / tries
+            while time.monotonic() < end:
+                try:
+                    ack = self._acks.get(timeout=0.05)
+                except queue.Empty:
+                    continue
+                if ack.command == command:
+                    return int(ack.result)
+        raise LinkError(f"no COMMAND_ACK for command {command} after {tries} tries")
+
+    def request_streams(self) -> None:
+        """Ask for the telemetry we use (ArduPilot sends none unasked; PX4 accepts the rates)."""
+        for msg_id, hz in ((mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.telemetry_hz),
+                           (mav.MAVLINK_MSG_ID_ATTITUDE, self.telemetry_hz), (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5),
+                           (mav.MAVLINK_MSG_ID_SYS_STATUS, 2), (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2)):
+            try:
+                self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, timeout=1.5)
+            except LinkError:
+                log.warning("no answer to SET_MESSAGE_INTERVAL for message %d", msg_id)
+
+    def connect(self, timeout: float = 30.0) -> VehicleState:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.snapshot().last_heartbeat is not None:
+                break
+            time.sleep(0.05)
+        else:
+            raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout:.0f} s")
+        self.request_streams()
+        return self.snapshot()
+
+    def wait_ready(self, timeout: float = 120.0) -> None:
+        """Until the autopilot would accept arming for a position-controlled flight."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            st = self.snapshot()
+            if st.prearm_ok and st.position_time is not None:
+                if self.autopilot == "px4":
+                    return
+                if self._set_ap_mode(AP_GUIDED) == mav.MAV_RESULT_ACCEPTED:  # GUIDED needs a position
+                    return
+            time.sleep(0.5)
+        raise LinkError(f"autopilot not ready to arm within {timeout:.0f} s")
+
+    def _set_ap_mode(self, mode: int) -> int:
+        return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+
+    def _set_px4_mode(self, main: int, sub: int = 0) -> int:
+        return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0) -> None:
+        if self.autopilot == "ardupilot" and self.snapshot().custom_mode != AP_GUIDED:
+            if self._set_ap_mode(AP_GUIDED) != mav.MAV_RESULT_ACCEPTED:
+                raise LinkError("ArduPilot refused GUIDED")
+        result = self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise LinkError(f"arming refused (MAV_RESULT {result})")
+        if self.autopilot == "px4":
+            home = self.snapshot().home_amsl_m
+            target_amsl = (home if home is not None else 0.0) + altitude_m
+            result = self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, target_amsl)
+        else:
+            result = self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m)
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise LinkError(f"takeoff refused (MAV_RESULT {result})")
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if -self.snapshot().position_ned[2] >= altitude_m - 0.5:
+                return
+            time.sleep(0.1)
+        raise LinkError(f"did not reach {altitude_m:.1f} m within {timeout:.0f} s")
+
+    def start_follow(self) -> None:
+        """PX4: stream setpoints, then OFFBOARD. ArduPilot: GUIDED (setpoints only once airborne)."""
+        if self.autopilot == "px4":
+            for _ in range(10):
+                self.send_velocity(0.0, 0.0, 0.0, 0.0)
+                time.sleep(0.05)
+            result = self._set_px4_mode(PX4_OFFBOARD)
+        else:
+            result = self._set_ap_mode(AP_GUIDED)
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise LinkError(f"the autopilot refused the follow mode (MAV_RESULT {result})")
+        # hold still (and keep PX4's offboard stream alive) until the heartbeat confirms the mode,
+        # so that the first look at the mode is not mistaken for an operator takeover
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end:
+            if self.follow_mode_active():
+                return
+            if self.autopilot == "px4":
+                self.send_velocity(0.0, 0.0, 0.0, 0.0)
+            time.sleep(0.05)
+        raise LinkError("the autopilot accepted the follow mode but its heartbeat never showed it")
+
+    def follow_mode_active(self, state: VehicleState | None = None) -> bool:
+        st = state or self.snapshot()
+        if self.autopilot == "px4":
+            return (st.custom_mode >> 16) & 0xFF == PX4_OFFBOARD
+        return st.custom_mode == AP_GUIDED
+
+    def send_velocity(self, north: float, east: float, down: float, yaw_rate: float) -> None:
+        values = (north, east, down, yaw_rate)
+        if not all(math.isfinite(v) for v in values):
+            raise LinkError(f"refusing a non-finite setpoint {values}")  # never reaches the wire
+        self.conn.mav.set_position_target_local_ned_send(0, *self.target, mav.MAV_FRAME_LOCAL_NED,
+                                                         VELOCITY_YAW_RATE_MASK, 0, 0, 0, north, east, down,
+                                                         0, 0, 0, 0, yaw_rate)
+        self.sent_setpoints += 1
+
+    def hold(self) -> int:
+        return self._set_px4_mode(PX4_AUTO, PX4_LOITER) if self.autopilot == "px4" else self._set_ap_mode(AP_LOITER)
+
+    def return_home(self) -> int:
+        return self.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH) if self.autopilot == "px4" else self._set_ap_mode(AP_RTL)
+
+    def land(self) -> int:
+        return self.command(mav.MAV_CMD_NAV_LAND) if self.autopilot == "px4" else self._set_ap_mode(AP_LAND)
+
+    def send_raw(self, message) -> None:
+        self.conn.mav.send(message)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        try:
+            self.conn.close()
+        except OSError:
+            pass
