@@ -21,7 +21,7 @@ $(STAMP): $(PY) pyproject.toml constraints.txt
 venv: $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/statrack demo --out runs/demo
+	$(VENV)/bin/statrack fly --sim --tracker statrack_demo --seconds 60 --report runs/demo/report.json
 
 test: $(STAMP)
 	$(PY) -m pytest -q

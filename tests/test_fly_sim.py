@@ -30,7 +30,7 @@ BOOT = {"px4": 2.0, "ardupilot": 4.0}
 
 
 def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, fault=None, fault_after=6.0,
-        end_action="hold", world_kw=None):
+        end_action="hold", world_kw=None, link_cls=PymavlinkLink):
     kind = socket.SOCK_DGRAM if autopilot == "px4" else socket.SOCK_STREAM
     ports = [free_port(kind) for _ in range(3)]
     if autopilot == "px4":
@@ -50,7 +50,7 @@ def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, faul
                                         cruise_speed=3.0, **(world_kw or {})))
         cam = CameraConfig()
         source = SimulatedCamera(SimCameraBridge(urls[1], world, cam))
-        link = PymavlinkLink(urls[0], autopilot)
+        link = link_cls(urls[0], autopilot)
         gcs = Client(urls[2], sysid=255)
         cfg = MissionConfig(seconds=seconds, end_action=end_action, follow=FollowConfig(standoff_m=DISTANCE,
                                                                                         height_m=HEIGHT),
@@ -97,6 +97,16 @@ def test_truth_tracker_follows_in_ardupilot(tmp_path):
     r = fly(tmp_path, "ardupilot", seconds=25.0)["report"]
     assert r["end_state"] == "hold", r
     assert r["in_view_fraction"] >= 0.95 and r["distance_error_m"]["rms"] < 2.5, r
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_truth_tracker_follows_through_mavsdk(tmp_path, autopilot):
+    from companion.vehicle.mavsdk_link import MavsdkLink
+
+    r = fly(tmp_path, autopilot, seconds=20.0, link_cls=MavsdkLink)["report"]
+    assert r["end_state"] == "hold", r
+    assert r["in_view_fraction"] >= 0.95 and r["distance_error_m"]["rms"] < 2.5, r
+    assert r["setpoint_rate_hz"] >= 19.0
 
 
 def test_spiking_tracker_drives_the_mission(tmp_path):

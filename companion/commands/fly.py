@@ -27,7 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     where.add_argument("--connect", metavar="URL", help="MAVLink URL of the autopilot (pymavlink form, e.g. "
                        "udpin:0.0.0.0:14540 for PX4 SITL, tcp:127.0.0.1:5760 for ArduPilot SITL)")
     p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
-    p.add_argument("--link", choices=["pymavlink"], default="pymavlink", help="client library for the autopilot link")
+    p.add_argument("--link", choices=["pymavlink", "mavsdk"], default="pymavlink",
+                   help="client library for the autopilot link")
     p.add_argument("--source", help="with --connect: camera index, video file, RTSP/HTTP URL or image folder")
     p.add_argument("--box", help="initial target box x,y,w,h in the first frame (default in --sim: the "
                    "simulator's announced target)")
@@ -90,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     from companion.geometry import CameraModel
     from companion.mission import Mission, MissionConfig
     from companion.sources import FolderSource, SimulatedCamera, VideoSource
+    from companion.vehicle.mavsdk_link import MavsdkLink
     from companion.vehicle.pymavlink_link import PymavlinkLink
 
     tracker = _tracker(args)
@@ -121,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
             api_url = args.connect
             source = FolderSource(args.source) if Path(args.source).is_dir() else VideoSource(args.source)
             camera = CameraModel()
-        link = PymavlinkLink(api_url, args.autopilot)
+        link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot)
         mission = Mission(link, source, tracker, camera, cfg)
         report = mission.run()
     finally:

@@ -1,0 +1,228 @@
+"""`VehicleLink` over MAVSDK (the native `mavsdk` 4.x package): PX4 Offboard and ArduPilot GUIDED
+through the Offboard plugin, with the facts of REFERENCE-mavlink §1 and §9:
+
+- MAVSDK re-sends the last setpoint at 20 Hz by itself; the companion therefore sends a fresh
+  setpoint every cycle (zero when the safety governor says so), so what MAVSDK repeats is never
+  older than one cycle.
+- MAVSDK does not ask ArduPilot for telemetry; `set_rate_*` does, and is called on connect.
+- Velocity goes as `VelocityBodyYawspeed` (the only type with a yaw *rate*): NED velocities are
+  rotated into the heading frame with the newest yaw.
+- Link loss is detected from the attitude stream's own timestamps, not MAVSDK's 3 s timeout.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+
+import numpy as np
+
+from .base import LinkError, VehicleState
+
+log = logging.getLogger(__name__)
+
+
+def mavsdk_url(url: str) -> str:
+    """pymavlink-style URLs (udpin:H:P, udpout:H:P, tcp:H:P, tcpin:H:P) to MAVSDK's (udpin://H:P, tcpout://H:P)."""
+    if "://" in url:
+        return url
+    scheme, _, rest = url.partition(":")
+    mapping = {"udpin": "udpin", "udpout": "udpout", "udp": "udpin", "tcp": "tcpout", "tcpin": "tcpin"}
+    if scheme not in mapping or not rest:
+        raise LinkError(f"cannot translate {url!r} to a MAVSDK connection URL")
+    return f"{mapping[scheme]}://{rest}"
+
+
+class MavsdkLink:
+    name = "mavsdk"
+
+    def __init__(self, url: str, autopilot: str, poll_hz: float = 50.0) -> None:
+        try:
+            from mavsdk import ComponentType, Configuration, Mavsdk
+        except ImportError as exc:  # the package is a declared dependency; say so if it is broken
+            raise LinkError(f"the mavsdk package cannot be imported: {exc}") from None
+        if autopilot not in ("px4", "ardupilot"):
+            raise LinkError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
+        self.url, self.autopilot = mavsdk_url(url), autopilot
+        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        result = self._mavsdk.add_any_connection(self.url)
+        if int(result) != 0:
+            raise LinkError(f"MAVSDK cannot open {self.url}: {result!r}")
+        self.poll_period = 1.0 / poll_hz
+        self.state = VehicleState()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_attitude_stamp = None
+        self.sent_setpoints = 0
+
+    def connect(self, timeout: float = 30.0) -> VehicleState:
+        from mavsdk.plugins.action import Action
+        from mavsdk.plugins.offboard import Offboard
+        from mavsdk.plugins.telemetry import Telemetry
+
+        system = self._mavsdk.first_autopilot(timeout)
+        if system is None:
+            raise LinkError(f"MAVSDK found no autopilot on {self.url} within {timeout:.0f} s")
+        self.telemetry, self.action, self.offboard = Telemetry(system), Action(system), Offboard(system)
+        for setter, hz in (("set_rate_position_velocity_ned", 20.0), ("set_rate_attitude_euler", 20.0),
+                           ("set_rate_position", 5.0), ("set_rate_in_air", 2.0), ("set_rate_landed_state", 2.0)):
+            try:
+                getattr(self.telemetry, setter)(hz)
+            except Exception as exc:  # PX4 streams anyway; ArduPilot needs the request
+                log.warning("MAVSDK %s(%s) failed: %s", setter, hz, exc)
+        if self.autopilot == "ardupilot":
+            self._request_ardupilot_status(system)
+        self._thread = threading.Thread(target=self._poll, name="mavsdk-telemetry", daemon=True)
+        self._thread.start()
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.snapshot().last_heartbeat is not None:
+                return self.snapshot()
+            time.sleep(0.05)
+        raise LinkError("MAVSDK connected but no attitude telemetry arrived")
+
+    def _request_ardupilot_status(self, system) -> None:
+        """MAVSDK does not ask ArduPilot for SYS_STATUS (its health source): ask through mavlink_direct."""
+        import json
+
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+
+        self.direct = MavlinkDirect(system)
+        for msg_id, interval_us in ((1, 500000), (245, 500000)):  # SYS_STATUS, EXTENDED_SYS_STATE
+            fields = {"target_system": 1, "target_component": 1, "command": 511, "confirmation": 0,
+                      "param1": msg_id, "param2": interval_us, "param3": 0, "param4": 0, "param5": 0, "param6": 0,
+                      "param7": 0}
+            try:
+                ack = self.direct.send_command(MavlinkMessage(message_name="COMMAND_LONG", target_system_id=1,
+                                                              target_component_id=1, fields_json=json.dumps(fields)))
+                log.debug("SET_MESSAGE_INTERVAL(%d) answered %s", msg_id, ack.fields_json)
+            except Exception as exc:  # without it, readiness falls back to retrying arm and takeoff
+                log.warning("could not request message %d from ArduPilot: %s", msg_id, exc)
+
+    def _poll(self) -> None:
+        from mavsdk.plugins.telemetry import FlightMode
+
+        while not self._stop.is_set():
+            try:
+                pv = self.telemetry.position_velocity_ned()
+                att = self.telemetry.attitude_euler()
+                mode = self.telemetry.flight_mode()
+                armed = self.telemetry.armed()
+                health = self.telemetry.health()
+                in_air = self.telemetry.in_air()
+            except Exception as exc:  # a broken link must not kill the poller
+                log.debug("MAVSDK telemetry poll failed: %s", exc)
+                time.sleep(self.poll_period)
+                continue
+            now = time.monotonic()
+            with self._lock:
+                st = self.state
+                st.position_ned = np.array([pv.position.north_m, pv.position.east_m, pv.position.down_m])
+                st.velocity_ned = np.array([pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s])
+                st.position_time = now
+                st.roll, st.pitch, st.yaw = (math.radians(att.roll_deg), math.radians(att.pitch_deg),
+                                             math.radians(att.yaw_deg))
+                stamp = getattr(att, "timestamp_us", None)
+                if stamp != self._last_attitude_stamp:  # the autopilot is still talking
+                    self._last_attitude_stamp = stamp
+                    st.last_heartbeat = now
+                    st.attitude_time = now
+                st.mode = FlightMode(int(mode)).name if int(mode) in FlightMode._value2member_map_ else str(mode)
+                st.custom_mode = int(mode)
+                st.armed = bool(armed)
+                st.landed = not bool(in_air)
+                st.prearm_ok = bool(health.is_armable and health.is_local_position_ok)
+            time.sleep(self.poll_period)
+
+    def snapshot(self) -> VehicleState:
+        with self._lock:
+            return self.state.copy()
+
+    def _call(self, what: str, fn, *args):
+        try:
+            return fn(*args)
+        except Exception as exc:  # MAVSDK raises ActionError / OffboardError with the autopilot's answer
+            raise LinkError(f"{what} failed: {exc}") from None
+
+    def wait_ready(self, timeout: float = 120.0) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.snapshot().prearm_ok:
+                return
+            time.sleep(0.2)
+        raise LinkError(f"autopilot not ready to arm within {timeout:.0f} s")
+
+    def _retry(self, what: str, fn, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        error: LinkError | None = None
+        while time.monotonic() < end:
+            try:
+                self._call(what, fn)
+                return
+            except LinkError as exc:  # ArduPilot refuses GUIDED until its EKF has a position
+                error = exc
+                time.sleep(0.5)
+        raise error or LinkError(f"{what} timed out")
+
+    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0) -> None:
+        self._call("set_takeoff_altitude", self.action.set_takeoff_altitude, float(altitude_m))
+        self._retry("arm", self.action.arm, 30.0)
+        self._retry("takeoff", self.action.takeoff, 30.0)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if -self.snapshot().position_ned[2] >= altitude_m - 0.5:
+                return
+            time.sleep(0.1)
+        raise LinkError(f"did not reach {altitude_m:.1f} m within {timeout:.0f} s")
+
+    def start_follow(self) -> None:
+        self.send_velocity(0.0, 0.0, 0.0, 0.0)  # MAVSDK needs a setpoint before start()
+        self._call("offboard start", self.offboard.start)
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end:
+            if self.follow_mode_active():
+                return
+            time.sleep(0.05)
+        raise LinkError("offboard started but the flight mode never showed it")
+
+    def follow_mode_active(self, state: VehicleState | None = None) -> bool:
+        from mavsdk.plugins.telemetry import FlightMode
+
+        st = state or self.snapshot()
+        return st.custom_mode == int(FlightMode.OFFBOARD)  # MAVSDK reports ArduPilot GUIDED as OFFBOARD too
+
+    def send_velocity(self, north: float, east: float, down: float, yaw_rate: float) -> None:
+        from mavsdk.plugins.offboard import VelocityBodyYawspeed
+
+        values = (north, east, down, yaw_rate)
+        if not all(math.isfinite(v) for v in values):
+            raise LinkError(f"refusing a non-finite setpoint {values}")
+        yaw = self.snapshot().yaw
+        c, s = math.cos(yaw), math.sin(yaw)
+        body = VelocityBodyYawspeed(c * north + s * east, -s * north + c * east, down, math.degrees(yaw_rate))
+        self._call("set_velocity_body", self.offboard.set_velocity_body, body)
+        self.sent_setpoints += 1
+
+    def hold(self) -> int:
+        self._call("hold", self.action.hold)
+        return 0
+
+    def return_home(self) -> int:
+        self._call("return_to_launch", self.action.return_to_launch)
+        return 0
+
+    def land(self) -> int:
+        self._call("land", self.action.land)
+        return 0
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        try:
+            self._mavsdk.destroy()
+        except Exception as exc:  # already torn down
+            log.debug("MAVSDK destroy: %s", exc)
