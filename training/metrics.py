@@ -48,13 +48,12 @@ def centre_errors(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndar
     return np.linalg.norm(dp, axis=1), np.linalg.norm(norm, axis=1)
 
 
-@dataclass
-class SequenceScore:
+class _Curves:
+    """The figures read off the success, precision and normalised-precision curves."""
+
     success_curve: np.ndarray  # [21]
     precision_curve: np.ndarray  # [51]
     norm_precision_curve: np.ndarray  # [51]
-    frames_scored: int
-    mean_iou: float
 
     @property
     def auc(self) -> float:
@@ -67,6 +66,15 @@ class SequenceScore:
     @property
     def norm_precision(self) -> float:
         return float(self.norm_precision_curve[NORM_PRECISION_AT])
+
+
+@dataclass
+class SequenceScore(_Curves):
+    success_curve: np.ndarray
+    precision_curve: np.ndarray
+    norm_precision_curve: np.ndarray
+    frames_scored: int
+    mean_iou: float
 
     def to_dict(self) -> dict:
         return {"auc": self.auc, "precision": self.precision, "norm_precision": self.norm_precision,
@@ -94,23 +102,11 @@ def score_sequence(pred: np.ndarray, gt: np.ndarray) -> SequenceScore:
 
 
 @dataclass
-class AggregateScore:
+class AggregateScore(_Curves):
     success_curve: np.ndarray
     precision_curve: np.ndarray
     norm_precision_curve: np.ndarray
     sequences: int
-
-    @property
-    def auc(self) -> float:
-        return float(self.success_curve.mean())
-
-    @property
-    def precision(self) -> float:
-        return float(self.precision_curve[PRECISION_PX])
-
-    @property
-    def norm_precision(self) -> float:
-        return float(self.norm_precision_curve[NORM_PRECISION_AT])
 
 
 def aggregate(scores: list[SequenceScore]) -> AggregateScore:

@@ -42,6 +42,18 @@ class VehicleState:
         return copy.deepcopy(self)
 
 
+def wait_for_altitude(link: "VehicleLink", altitude_m: float, timeout: float) -> None:
+    """Block until the vehicle is within 0.5 m of `altitude_m` above home, or raise LinkError."""
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if -link.snapshot().position_ned[2] >= altitude_m - 0.5:
+            return
+        time.sleep(0.1)
+    raise LinkError(f"did not reach {altitude_m:.1f} m within {timeout:.0f} s")
+
+
 class VehicleLink(Protocol):
     name: str
     autopilot: str

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from .base import LinkError, VehicleState
+from .base import LinkError, VehicleState, wait_for_altitude
 
 log = logging.getLogger(__name__)
 
@@ -171,12 +171,7 @@ class MavsdkLink:
         self._call("set_takeoff_altitude", self.action.set_takeoff_altitude, float(altitude_m))
         self._retry("arm", self.action.arm, 30.0)
         self._retry("takeoff", self.action.takeoff, 30.0)
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if -self.snapshot().position_ned[2] >= altitude_m - 0.5:
-                return
-            time.sleep(0.1)
-        raise LinkError(f"did not reach {altitude_m:.1f} m within {timeout:.0f} s")
+        wait_for_altitude(self, altitude_m, timeout)
 
     def start_follow(self) -> None:
         self.send_velocity(0.0, 0.0, 0.0, 0.0)  # MAVSDK needs a setpoint before start()

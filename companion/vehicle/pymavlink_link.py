@@ -21,7 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from .base import LinkError, VehicleState  # noqa: E402
+from .base import LinkError, VehicleState, wait_for_altitude  # noqa: E402
 
 log = logging.getLogger(__name__)
 mav = mavutil.mavlink
@@ -198,12 +198,7 @@ class PymavlinkLink:
             result = self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m)
         if result != mav.MAV_RESULT_ACCEPTED:
             raise LinkError(f"takeoff refused (MAV_RESULT {result})")
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if -self.snapshot().position_ned[2] >= altitude_m - 0.5:
-                return
-            time.sleep(0.1)
-        raise LinkError(f"did not reach {altitude_m:.1f} m within {timeout:.0f} s")
+        wait_for_altitude(self, altitude_m, timeout)
 
     def start_follow(self) -> None:
         """PX4: stream setpoints, then OFFBOARD. ArduPilot: GUIDED (setpoints only once airborne)."""
