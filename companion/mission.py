@@ -48,6 +48,14 @@ class MissionConfig:
             raise ValueError(f"end_action must be hold, return or land, got {self.end_action!r}")
 
 
+def _interval_stats(times: np.ndarray) -> dict:
+    """Setpoint period statistics: the jitter a fixed-rate stream should keep small."""
+    if len(times) < 3:
+        return {"p50": None, "p99": None, "std": None}
+    d = np.diff(times) * 1e3
+    return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "std": float(d.std())}
+
+
 class TruthTracker:
     """The simulator's true box as the tracker, so control can be judged apart from tracking."""
 
@@ -73,8 +81,9 @@ class _Shared:
 
 class Mission:
     def __init__(self, link: VehicleLink, source: FrameSource, tracker, camera: CameraModel,
-                 cfg: MissionConfig | None = None) -> None:
+                 cfg: MissionConfig | None = None, gcs=None) -> None:
         self.link, self.source, self.tracker, self.camera = link, source, tracker, camera
+        self.gcs = gcs  # GroundStationInterface: camera-tracking commands and status
         self.cfg = cfg or MissionConfig()
         self.box_filter = BoxFilter(self.cfg.filter)
         self.ground_filter = GroundFilter(self.cfg.filter)
@@ -133,7 +142,8 @@ class Mission:
             if frame is None:
                 time.sleep(0.01)
                 continue
-            box = self.cfg.initial_box or (frame.truth.box if frame.truth is not None else None)
+            requested = self.gcs.take_requested_box() if self.gcs is not None else None
+            box = requested or self.cfg.initial_box or (frame.truth.box if frame.truth is not None else None)
             if box is None:
                 continue
             self.tracker.init(frame.image, box)
@@ -155,12 +165,31 @@ class Mission:
                 if frame is None:
                     time.sleep(0.002)
                     continue
+                if self.gcs is not None and self._ground_station(frame):
+                    break
                 self._process(frame)
         finally:
             self.stop.set()
             streamer.join(timeout=2.0)
         if self.end_state == "not started":
             self._finish(self.cfg.end_action, "mission time elapsed")
+
+    def _ground_station(self, frame: Frame) -> bool:
+        """Obey the ground station: a new rectangle re-initialises the tracker; stop ends following."""
+        if self.gcs.stop_requested:
+            self.stop.set()
+            self._finish(HOLD, "the ground station stopped tracking")
+            self.end_state = "stopped by ground station"
+            return True
+        box = self.gcs.take_requested_box()
+        if box is not None:
+            self.tracker.init(frame.image, box)
+            self.box_filter = BoxFilter(self.cfg.filter)
+            self._fuse(frame, box, 1.0)
+            self.event("retarget", f"ground station selected {[round(v) for v in box]}")
+        recent = self.box_filter.last_update is not None and frame.capture_time - self.box_filter.last_update < 0.5
+        self.gcs.stream_status(self.box_filter.box_at(frame.capture_time) if recent else None)
+        return False
 
     def _finish(self, action: str, why: str) -> None:
         try:
@@ -199,7 +228,8 @@ class Mission:
         t = frame.capture_time
         if not self.box_filter.update(tuple(box), score, t):
             return
-        state = self.link.snapshot()
+        # the vehicle's attitude and position when the frame was captured, not the newest ones
+        state = self.link.state_at(t) if hasattr(self.link, "state_at") else self.link.snapshot()
         u, v = self.camera.box_foot(self.box_filter.box_at(t))
         point = self.camera.ground_point(u, v, state.position_ned, state.roll, state.pitch, state.yaw)
         if point is None:
@@ -304,6 +334,7 @@ class Mission:
             "tracker_iou_mean": float(np.mean(self.ious)) if self.ious else None,
             "setpoint_rate_hz": rate,
             "setpoints_sent": int(len(times)),
+            "setpoint_interval_ms": _interval_stats(times),
             "latency_ms": {"p50": float(np.percentile(lat, 50)) if lat.size else None,
                            "p99": float(np.percentile(lat, 99)) if lat.size else None},
             "safety_events": [{"t": round(e.t - t0, 3), "kind": e.kind, "detail": e.detail}

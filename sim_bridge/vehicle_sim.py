@@ -206,6 +206,7 @@ class VehicleSimulator:
                     link.bad_packets += 1
                     continue
                 try:
+                    self.route(link, msg)
                     self.handle(link, msg)
                 except Exception as exc:  # malformed fields must never stop the vehicle
                     log.warning("ignored %s from %s: %s", msg.get_type(), link.url, exc)
@@ -232,6 +233,24 @@ class VehicleSimulator:
             log.debug("send on %s failed: %s", link.url, exc)
 
     # -- incoming ----------------------------------------------------------------------------
+    def route(self, source: Link, msg) -> None:
+        """Forward what is not for the autopilot alone to the other links, as PX4 (MAV_x_FORWARD)
+        and ArduPilot route between their MAVLink ports: a ground station then reaches the
+        companion (camera tracking commands) and sees its heartbeat and tracking status."""
+        if len(self.links) < 2:
+            return
+        ts = getattr(msg, "target_system", None)
+        tc = getattr(msg, "target_component", None)
+        if ts == self.cfg.sysid and tc == self.cfg.compid:
+            return
+        buf = msg.get_msgbuf()
+        for link in self.links:
+            if link is not source:
+                try:
+                    link.conn.write(buf)
+                except OSError:
+                    pass
+
     def _for_us(self, msg) -> bool:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)

@@ -49,12 +49,14 @@ class Client:
     def __init__(self, url: str, sysid: int = 255) -> None:
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=190)
         self.target = (1, 1)
+        self.autopilot_heartbeat = None
 
     def pump(self, seconds: float = 0.0) -> None:
         end = time.monotonic() + seconds
         while True:
-            while self.conn.recv_msg() is not None:
-                pass
+            while (msg := self.conn.recv_msg()) is not None:
+                if msg.get_type() == "HEARTBEAT" and msg.autopilot != 8:  # not a routed companion/camera one
+                    self.autopilot_heartbeat = msg
             if time.monotonic() >= end:
                 return
             time.sleep(0.01)
@@ -66,6 +68,8 @@ class Client:
 
     def latest(self, kind: str):
         self.pump()
+        if kind == "HEARTBEAT":
+            return self.autopilot_heartbeat
         return self.conn.messages.get(kind)
 
     def wait_until(self, predicate, timeout: float, step=None, what: str = "condition"):

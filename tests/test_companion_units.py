@@ -110,3 +110,16 @@ def test_non_finite_and_geofence_and_clamps():
     assert action == RETURN and out == VelocitySetpoint.zero() and gov.events[-1].kind == "geofence"
     with pytest.raises(ValueError):
         SafetyConfig(setpoint_ttl_s=3.0)
+
+
+def test_pose_history_interpolates_to_the_capture_time():
+    from companion.vehicle.base import PoseHistory, VehicleState, state_at
+
+    h = PoseHistory()
+    h.add(1.0, 0.0, 0.0, math.radians(170), np.array([0.0, 0.0, -10.0]))
+    h.add(2.0, 0.2, 0.0, math.radians(-170), np.array([2.0, 0.0, -10.0]))
+    roll, _, yaw, pos = h.at(1.5)
+    assert roll == pytest.approx(0.1) and abs(abs(yaw) - math.pi) < 1e-9  # through 180 deg, not through 0
+    assert np.allclose(pos, (1.0, 0.0, -10.0))
+    st = state_at(VehicleState(), h, 5.0)
+    assert st.roll == pytest.approx(0.2) and st.position_ned[0] == pytest.approx(2.0)

@@ -70,7 +70,10 @@ def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, faul
         try:
             result["report"] = mission.run()
             result["gcs"] = gcs
-            result["mode_after"] = gcs.latest("HEARTBEAT")
+            if proc.poll() is None:  # the mode as it is now, after the mission (unless the test killed it)
+                gcs.autopilot_heartbeat = None
+                result["mode_after"] = gcs.wait_until(lambda: gcs.latest("HEARTBEAT"), timeout=5,
+                                                      what="autopilot heartbeat")
             if fault and "after" in fault.__dict__:
                 fault.after(gcs=gcs, link=link)
         finally:
@@ -202,3 +205,41 @@ def test_crossing_the_geofence_returns_home(tmp_path):
               world_kw={"pattern": "straight"})
     r = res["report"]
     assert "geofence" in kinds(r) and r["end_state"] == "returning", r["safety_events"]
+
+
+def _ground_station_session(gcs, **_):
+    """A ground station asks for the camera's capabilities, watches the status, then stops tracking."""
+    gcs.wait_heartbeat()  # a udpin endpoint can only answer once it has heard from the autopilot
+    gcs.conn.mav.command_long_send(1, 191, 512, 0, 259, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE(CAMERA_INFORMATION)
+    info = gcs.conn.recv_match(type="CAMERA_INFORMATION", blocking=True, timeout=5)
+    _ground_station_session.info = info
+    status = gcs.conn.recv_match(type="CAMERA_TRACKING_IMAGE_STATUS", blocking=True, timeout=5)
+    _ground_station_session.status = status
+    gcs.conn.mav.command_long_send(1, 191, 2010, 0, 0, 0, 0, 0, 0, 0, 0)  # MAV_CMD_CAMERA_STOP_TRACKING
+
+
+def test_ground_station_sees_the_camera_and_stops_tracking(tmp_path):
+    from companion.gcs import GroundStationInterface
+
+    class WithGcs(PymavlinkLink):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.gcs = GroundStationInterface(self, 640, 480)
+
+    # the mission takes its ground-station interface from the link here
+    orig = Mission.__init__
+
+    def init(self, link, *a, **kw):
+        orig(self, link, *a, gcs=getattr(link, "gcs", None), **kw)
+
+    Mission.__init__ = init
+    try:
+        res = fly(tmp_path, "px4", seconds=25.0, fault=_ground_station_session, fault_after=3.0, link_cls=WithGcs)
+    finally:
+        Mission.__init__ = orig
+    info, status = _ground_station_session.info, _ground_station_session.status
+    assert info is not None and info.flags & 1536 == 1536, "tracking point and rectangle capabilities"
+    assert status is not None and status.tracking_status == 1 and 0 < status.point_x < 1
+    r = res["report"]
+    assert r["end_state"] == "stopped by ground station", r
+    assert (res["mode_after"].custom_mode >> 24) & 0xFF == 3  # AUTO.LOITER: Hold

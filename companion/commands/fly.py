@@ -124,7 +124,12 @@ def run(args: argparse.Namespace) -> int:
             source = FolderSource(args.source) if Path(args.source).is_dir() else VideoSource(args.source)
             camera = CameraModel()
         link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot)
-        mission = Mission(link, source, tracker, camera, cfg)
+        gcs = None
+        if isinstance(link, PymavlinkLink):  # the camera-tracking protocol rides on the pymavlink link
+            from companion.gcs import GroundStationInterface
+
+            gcs = GroundStationInterface(link, camera.width, camera.height)
+        mission = Mission(link, source, tracker, camera, cfg, gcs=gcs)
         report = mission.run()
     finally:
         if link is not None:

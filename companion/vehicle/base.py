@@ -42,6 +42,48 @@ class VehicleState:
         return copy.deepcopy(self)
 
 
+class PoseHistory:
+    """Recent (time, roll, pitch, yaw, position) samples, so geometry can use the attitude at a
+    frame's capture time rather than the newest one (DESIGN "Time")."""
+
+    def __init__(self, maxlen: int = 256) -> None:
+        import collections
+        import threading
+
+        self._samples: collections.deque = collections.deque(maxlen=maxlen)
+        self._lock = threading.Lock()
+
+    def add(self, t: float, roll: float, pitch: float, yaw: float, position_ned: np.ndarray) -> None:
+        with self._lock:
+            self._samples.append((t, roll, pitch, yaw, np.asarray(position_ned, dtype=float).copy()))
+
+    def at(self, t: float) -> tuple[float, float, float, np.ndarray] | None:
+        import math
+
+        with self._lock:
+            samples = list(self._samples)
+        if not samples:
+            return None
+        if t <= samples[0][0]:
+            return samples[0][1:]
+        if t >= samples[-1][0]:
+            return samples[-1][1:]
+        for (t0, r0, p0, y0, x0), (t1, r1, p1, y1, x1) in zip(samples, samples[1:]):
+            if t0 <= t <= t1:
+                w = (t - t0) / max(t1 - t0, 1e-9)
+                dy = math.atan2(math.sin(y1 - y0), math.cos(y1 - y0))
+                return r0 + w * (r1 - r0), p0 + w * (p1 - p0), y0 + w * dy, x0 + w * (x1 - x0)
+        return samples[-1][1:]
+
+
+def state_at(state: VehicleState, history: PoseHistory, t: float) -> VehicleState:
+    """`state` with attitude and position taken from the history at time t."""
+    sample = history.at(t)
+    if sample is not None:
+        state.roll, state.pitch, state.yaw, state.position_ned = sample[0], sample[1], sample[2], sample[3].copy()
+    return state
+
+
 def wait_for_altitude(link: "VehicleLink", altitude_m: float, timeout: float) -> None:
     """Block until the vehicle is within 0.5 m of `altitude_m` above home, or raise LinkError."""
     import time

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from .base import LinkError, VehicleState, wait_for_altitude
+from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,7 @@ class MavsdkLink:
             raise LinkError(f"MAVSDK cannot open {self.url}: {result!r}")
         self.poll_period = 1.0 / poll_hz
         self.state = VehicleState()
+        self.history = PoseHistory()
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -135,11 +136,15 @@ class MavsdkLink:
                 st.armed = bool(armed)
                 st.landed = not bool(in_air)
                 st.prearm_ok = bool(health.is_armable and health.is_local_position_ok)
+                self.history.add(now, st.roll, st.pitch, st.yaw, st.position_ned)
             time.sleep(self.poll_period)
 
     def snapshot(self) -> VehicleState:
         with self._lock:
             return self.state.copy()
+
+    def state_at(self, t: float) -> VehicleState:
+        return state_at(self.snapshot(), self.history, t)
 
     def _call(self, what: str, fn, *args):
         try:

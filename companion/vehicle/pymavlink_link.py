@@ -21,7 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from .base import LinkError, VehicleState, wait_for_altitude  # noqa: E402
+from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude  # noqa: E402
 
 log = logging.getLogger(__name__)
 mav = mavutil.mavlink
@@ -41,12 +41,14 @@ class PymavlinkLink:
             raise LinkError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
         self.url, self.autopilot = url, autopilot
         self.target = (target_system, 1)
+        self.source_component = source_component
         self.telemetry_hz = telemetry_hz
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component)
         except Exception as exc:  # pymavlink raises many types for bad URLs / refused sockets
             raise LinkError(f"cannot open MAVLink connection {url!r}: {exc}") from None
         self.state = VehicleState()
+        self.history = PoseHistory()
         self._lock = threading.Lock()
         self._acks: queue.Queue = queue.Queue()
         self._stop = threading.Event()
@@ -82,12 +84,14 @@ class PymavlinkLink:
 
     def _handle(self, msg) -> None:
         kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT") and self.on_message is not None \
+                and msg.target_component == self.source_component:
+            self.on_message(msg)  # e.g. a ground station's camera-tracking command, routed by the autopilot
+            return
         if msg.get_srcSystem() != self.target[0]:
             return
-        if kind == "COMMAND_ACK":
+        if kind == "COMMAND_ACK" and getattr(msg, "target_component", self.source_component) in (0, self.source_component):
             self._acks.put(msg)
-        elif self.on_message is not None and kind in ("COMMAND_LONG", "COMMAND_INT"):
-            self.on_message(msg)
         if msg.get_srcComponent() != self.target[1]:
             return
         now = time.monotonic()
@@ -106,6 +110,8 @@ class PymavlinkLink:
             elif kind == "ATTITUDE":
                 st.roll, st.pitch, st.yaw, st.yaw_rate = msg.roll, msg.pitch, msg.yaw, msg.yawspeed
                 st.attitude_time = now
+                age = now - st.position_time if st.position_time is not None else 0.0
+                self.history.add(now, st.roll, st.pitch, st.yaw, st.position_ned + st.velocity_ned * age)
             elif kind == "GLOBAL_POSITION_INT":
                 st.home_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
             elif kind == "SYS_STATUS":
@@ -125,6 +131,10 @@ class PymavlinkLink:
     def snapshot(self) -> VehicleState:
         with self._lock:
             return self.state.copy()
+
+    def state_at(self, t: float) -> VehicleState:
+        """The vehicle state with attitude and position interpolated to monotonic time t."""
+        return state_at(self.snapshot(), self.history, t)
 
     # -- commands ----------------------------------------------------------------------------
     def command(self, command: int, *params: float, timeout: float = 3.0, tries: int = 3) -> int:
