@@ -101,6 +101,7 @@ class Mission:
         self.height_errors: list[float] = []
         self.latencies: list[float] = []
         self.setpoint_times: list[float] = []
+        self._latency_capture: float | None = None
         self.phase = "connect"
 
     def t(self) -> float:
@@ -275,7 +276,9 @@ class Mission:
             try:
                 self.link.send_velocity(out.north, out.east, out.down, out.yaw_rate)
                 self.setpoint_times.append(now)
-                if capture is not None:
+                if capture is not None and capture != self._latency_capture:
+                    # frame-to-setpoint: the first setpoint computed from each new measurement
+                    self._latency_capture = capture
                     self.latencies.append(now - capture)
             except (LinkError, OSError) as exc:
                 self.event("send_failed", str(exc))
