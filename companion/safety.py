@@ -27,9 +27,9 @@ class SafetyConfig:
     min_altitude_m: float = 3.0
     max_altitude_m: float = 60.0
     setpoint_ttl_s: float = 0.5  # a stalled pipeline gives zero velocity within this
-    coast_s: float = 1.0  # target lost: fly the filter's prediction this long
-    stop_s: float = 3.0  # then zero velocity until here
-    hold_s: float = 10.0  # then Hold until here, then the final action
+    coast_s: float = 2.0  # target lost: fly the filter's prediction this long (an occluder, a bridge)
+    stop_s: float = 4.0  # then zero velocity until here
+    hold_s: float = 12.0  # then Hold until here, then the final action
     lost_action: str = "return"  # return | land | hold
     link_timeout_s: float = 2.0
 

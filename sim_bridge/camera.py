@@ -57,7 +57,7 @@ class Pose:
 class Truth:
     box: tuple[float, float, float, float] | None  # x, y, w, h pixels of the visible target extent (clipped)
     visibility: float  # fraction of the target's projected area that is not occluded and inside the frame
-    in_view: bool
+    in_view: bool  # inside the field of view, occluded or not
     target_ned: tuple[float, float]
     target_velocity_ned: tuple[float, float]
     distractor_boxes: list[tuple[float, float, float, float]]
@@ -165,7 +165,8 @@ class Camera:
             truth_box = (float(xs.min()), float(ys.min()), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1))
         projected = self._projected_area(world.target, t, pose, R)
         visibility = visible_area / projected if projected > 0 else 0.0
-        truth = Truth(truth_box, float(min(visibility, 1.0)), truth_box is not None and full_area > 0,
+        # in view: inside the camera's field of view (occluded or not); visibility says how much is seen
+        truth = Truth(truth_box, float(min(visibility, 1.0)), full_area > 0,
                       (float(state[0]), float(state[1])), (float(state[3]), float(state[4])), distractor_boxes)
         return RenderedFrame(image, truth, pose)
 
