@@ -22,7 +22,8 @@ from tracker.base import iou
 from .control import FollowConfig, FollowController, VelocitySetpoint
 from .filter import BoxFilter, FilterConfig, GroundFilter
 from .geometry import CameraModel
-from .safety import CONTINUE, HOLD, LAND, RELEASE, RESUME, RETURN, SafetyConfig, SafetyGovernor, SafetyInputs
+from .safety import (CONTINUE, HOLD, LAND, RELEASE, RESUME, RETURN, SafetyConfig, SafetyEvent, SafetyGovernor,
+                     SafetyInputs)
 from .sources import Frame, FrameSource
 from .vehicle.base import LinkError, VehicleLink
 
@@ -108,8 +109,6 @@ class Mission:
         return time.monotonic() - self.t0
 
     def event(self, kind: str, detail: str) -> None:
-        from .safety import SafetyEvent
-
         self.governor.events.append(SafetyEvent(time.monotonic(), kind, detail))
         log.info("%s: %s", kind, detail)
 

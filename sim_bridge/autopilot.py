@@ -148,6 +148,12 @@ class Personality:
         error = self.hold_position[:2] - self.sim.state.position_ned[:2]
         return Command(velocity_ned=np.array([error[0], error[1], self.land_speed]), yaw=self.hold_yaw)
 
+    def _behave(self, kind: str) -> None:
+        """Enter the behaviour a mode asks for; disarmed on the ground it stays idle."""
+        if kind in (Behaviour.HOLD, Behaviour.LAND):
+            self._hold_here()
+        self.behaviour = kind if self.armed else Behaviour.IDLE
+
     def arm(self, now: float) -> None:
         self.armed, self.armed_at, self.landed_since = True, now, now
         self._hold_here()
@@ -248,15 +254,13 @@ class PX4(Personality):
             return mav.MAV_RESULT_DENIED
         self.main, self.sub = main, sub if main == self.AUTO else 0
         if main == self.OFFBOARD:
-            self.behaviour = Behaviour.EXTERNAL if self.armed else Behaviour.IDLE
+            self._behave(Behaviour.EXTERNAL)
         elif main == self.AUTO and sub == self.RTL:
-            self.behaviour = Behaviour.RETURN if self.armed else Behaviour.IDLE
+            self._behave(Behaviour.RETURN)
         elif main == self.AUTO and sub == self.LAND:
-            self._hold_here()
-            self.behaviour = Behaviour.LAND if self.armed else Behaviour.IDLE
+            self._behave(Behaviour.LAND)
         else:
-            self._hold_here()
-            self.behaviour = Behaviour.HOLD if self.armed else Behaviour.IDLE
+            self._behave(Behaviour.HOLD)
         self.events.append(f"mode {self.mode_name}")
         return mav.MAV_RESULT_ACCEPTED
 
@@ -357,17 +361,13 @@ class ArduCopter(Personality):
             return mav.MAV_RESULT_FAILED  # "requires position"
         self.mode = mode
         if mode == self.GUIDED:
-            self.setpoint = None
-            self._hold_here()
-            self.behaviour = Behaviour.HOLD if self.armed else Behaviour.IDLE
-        elif mode == self.RTL:
-            self.behaviour = Behaviour.RETURN if self.armed else Behaviour.IDLE
+            self.setpoint = None  # a fresh GUIDED holds until a new setpoint arrives
+        if mode == self.RTL:
+            self._behave(Behaviour.RETURN)
         elif mode == self.LAND:
-            self._hold_here()
-            self.behaviour = Behaviour.LAND if self.armed else Behaviour.IDLE
+            self._behave(Behaviour.LAND)
         else:
-            self._hold_here()
-            self.behaviour = Behaviour.HOLD if self.armed else Behaviour.IDLE
+            self._behave(Behaviour.HOLD)
         self.events.append(f"mode {self.mode_name}")
         return mav.MAV_RESULT_ACCEPTED
 
