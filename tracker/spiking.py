@@ -20,15 +20,29 @@ import torch
 from torch import Tensor, nn
 
 
+class _QuantizeSTE(torch.autograd.Function):
+    """One fused op for training: saves a boolean mask instead of clamp's graph, which makes
+    the neuron's backward a single multiply (the neuron is a fifth of a CPU training step)."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, levels: int) -> Tensor:  # type: ignore[override]
+        inside = (x >= 0.0) & (x <= float(levels))
+        ctx.save_for_backward(inside)
+        ctx.scale = 1.0 / levels
+        return torch.floor(x.clamp(0.0, float(levels)) + 0.5).div_(levels)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
+        (inside,) = ctx.saved_tensors
+        return grad * inside * ctx.scale, None
+
+
 def quantize_spikes(x: Tensor, levels: int) -> Tensor:
-    """floor(clamp(x, 0, levels) + 0.5) / levels, with a straight-through gradient inside [0, levels]."""
-    clipped = x.clamp(0.0, float(levels))
-    counts = torch.floor(clipped + 0.5)
+    """floor(clamp(x, 0, levels) + 0.5) / levels, with a straight-through gradient inside [0, levels]
+    (1/levels on [0, T] including the boundaries, 0 outside: clamp's gradient, scaled)."""
     if torch.is_grad_enabled() and x.requires_grad:
-        # (clipped - clipped.detach()) is exactly zero but carries d(clipped)/dx, so the value
-        # stays an exact integer while the gradient is clamp's (1 on [0, T], 0 outside).
-        counts = counts + (clipped - clipped.detach())
-    return counts / levels
+        return _QuantizeSTE.apply(x, levels)
+    return torch.floor(x.clamp(0.0, float(levels)) + 0.5) / levels
 
 
 class MultiSpike(nn.Module):

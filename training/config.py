@@ -84,7 +84,9 @@ class OptimConfig:
     lr_drop_epoch: int = 240
     lr_drop_factor: float = 0.1
     grad_clip: float = 0.1
-    amp: bool = True  # mixed precision on CUDA only
+    amp: bool = True  # mixed precision on CUDA (bf16 where supported, else fp16 with a grad scaler)
+    cpu_bf16: bool = False  # bf16 autocast on CPU too (AMX/AVX-512 machines: about 2x faster steps)
+    max_minutes: float | None = None  # stop cleanly after this much wall time (the steps done are recorded)
     max_steps: int | None = None  # stop early (smoke runs, benchmarks)
 
 

@@ -108,8 +108,10 @@ class Trainer:
         self.drop_step = o.lr_drop_epoch * self.steps_per_epoch
         self.step = 0
         self.output = Path(cfg.output_dir)
-        self.use_amp = o.amp and self.device.type == "cuda"
-        self.amp_dtype = torch.bfloat16 if (self.use_amp and torch.cuda.is_bf16_supported()) else torch.float16
+        on_cpu = self.device.type == "cpu"
+        self.use_amp = (o.amp and self.device.type == "cuda") or (o.cpu_bf16 and on_cpu)
+        self.amp_dtype = torch.bfloat16 if on_cpu or (self.use_amp and torch.cuda.is_bf16_supported()) \
+            else torch.float16
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.use_amp and self.amp_dtype == torch.float16)
         self.train_module: torch.nn.Module = self.actor
         if self.dist.world_size > 1:
@@ -198,7 +200,8 @@ class Trainer:
         bar = tqdm(total=self.total_steps, initial=self.step, desc="train", unit="step", disable=not self.dist.main,
                    dynamic_ncols=True)
         pairs_per_step = self.cfg.optim.batch_size * self.dist.world_size
-        last_time = time.perf_counter()
+        last_time = started = time.perf_counter()
+        budget_s = self.cfg.optim.max_minutes * 60.0 if self.cfg.optim.max_minutes else None
         try:
             for batch in loader:
                 stats = self._train_step(batch)
@@ -215,6 +218,10 @@ class Trainer:
                     metrics_file.flush()
                 if self.dist.main and self.step % self.cfg.checkpoint_every == 0:
                     self.save(self.output / "last.pt")
+                if budget_s is not None and self._out_of_time(now - started, budget_s):
+                    log.warning("optim.max_minutes=%g reached: stopping at step %d of %d",
+                                self.cfg.optim.max_minutes, self.step, self.total_steps)
+                    break
         finally:
             bar.close()
             if writer is not None:
@@ -226,6 +233,13 @@ class Trainer:
         final = save_checkpoint(self.output / "model.pt", self.model, self._metadata())
         log.info("wrote %s (%d steps)", final, self.step)
         return final
+
+    def _out_of_time(self, elapsed_s: float, budget_s: float) -> bool:
+        """Every rank stops at the same step: rank 0's clock decides."""
+        over = torch.tensor([1.0 if elapsed_s >= budget_s else 0.0])
+        if self.dist.world_size > 1:
+            dist.broadcast(over, src=0)
+        return bool(over.item())
 
     def _train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         factor = self._lr_factor(self.step)

@@ -1,0 +1,38 @@
+# The shipped demo model (issue 8): statrack_demo (64/128 inputs, narrow widths) trained from
+# scratch on this 2-core CPU in under 2 hours, on generated sequences (synthetic textures and
+# sim_bridge follow-me renders) plus the real sot-train sequences except four aerial ones that
+# are kept for validation (the same four `statrack eval --benchmark sot-train-val` scores).
+#
+#   statrack train --config configs/train/demo.yaml
+#
+# optim.max_minutes caps the wall time: on a loaded machine the run stops early, cleanly, and
+# the checkpoint's metadata records the steps actually done.
+model: statrack_demo
+seed: 8
+output_dir: runs/train/demo
+checkpoint_every: 250
+log_every: 25
+data:
+  datasets:
+    - {kind: synthetic, count: 4000, first_seed: 1000000, frames: 80, weight: 1.0}
+    - {kind: rendered, count: 1500, first_seed: 2000000, frames: 80, weight: 1.0}
+    - kind: otb
+      root: ../shared/data/sot-train
+      weight: 1.5
+      exclude: [uav123_10fps_boat5, uav123_10fps_car14, uav123_10fps_person11, uavdt_S1606]
+  samples_per_epoch: 8000
+  max_gap: 40
+  search_center_jitter: 3.0
+  search_scale_jitter: 0.25
+  num_workers: 2
+loss:
+  mi: adaptive
+  mi_warmup_steps: 200
+optim:
+  batch_size: 16
+  lr: 1.0e-3
+  weight_decay: 1.0e-4
+  epochs: 7
+  lr_drop_epoch: 6
+  grad_clip: 1.0
+  max_minutes: 115
