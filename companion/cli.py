@@ -9,9 +9,9 @@ import sys
 
 from tracker.errors import StatrackError
 
-from .commands import bench, demo, energy, eval as eval_command, fly, sim, train
+from .commands import bench, demo, energy, eval as eval_command, fly, replay, sim, train
 
-SUBCOMMANDS = (fly, sim, demo, train, eval_command, energy, bench)
+SUBCOMMANDS = (fly, replay, sim, demo, train, eval_command, energy, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

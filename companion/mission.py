@@ -19,15 +19,19 @@ import numpy as np
 
 from tracker.base import iou
 
-from .control import FollowConfig, FollowController, VelocitySetpoint
-from .filter import BoxFilter, FilterConfig, GroundFilter
+from .control import FollowConfig
+from .filter import FilterConfig
 from .geometry import CameraModel
-from .safety import (CONTINUE, HOLD, LAND, RELEASE, RESUME, RETURN, SafetyConfig, SafetyEvent, SafetyGovernor,
-                     SafetyInputs)
+from .pipeline import (CMD_HOLD, CMD_LAND, CMD_RELEASE, CMD_RESUME, CMD_RETURN, FollowPipeline, Pose, TickInputs,
+                       setpoint_to_list)
+from .safety import HOLD, LAND, RETURN, SafetyConfig, SafetyEvent
 from .sources import Frame, FrameSource
 from .vehicle.base import LinkError, VehicleLink
 
 log = logging.getLogger(__name__)
+
+# recorded pipeline inputs/outputs (companion.recording topics), replayed in `seq` order
+INIT, ACTIVATE, MEASUREMENT, TICK = "/companion/init", "/companion/activate", "/companion/measurement", "/companion/tick"
 
 
 @dataclass(frozen=True)
@@ -71,26 +75,25 @@ class TruthTracker:
         return truth.box, 1.0
 
 
-@dataclass
-class _Shared:
-    lock: threading.Lock = field(default_factory=threading.Lock)
-    pipeline_time: float | None = None
-    target_time: float | None = None
-    last_frame_capture: float | None = None
-    truth: object = None
-
-
 class Mission:
+    """Runs the phases and the two loops; the pipeline holds all filter and control state.
+
+    `recorder` (a `companion.recording.Recorder`, optional) receives every frame, truth, tracker
+    result and pipeline input/output; the pipeline calls and their recording happen under one
+    lock, so the recorded order is the order in which they were applied.
+    """
+
     def __init__(self, link: VehicleLink, source: FrameSource, tracker, camera: CameraModel,
-                 cfg: MissionConfig | None = None, gcs=None) -> None:
+                 cfg: MissionConfig | None = None, gcs=None, recorder=None) -> None:
         self.link, self.source, self.tracker, self.camera = link, source, tracker, camera
         self.gcs = gcs  # GroundStationInterface: camera-tracking commands and status
+        self.recorder = recorder
         self.cfg = cfg or MissionConfig()
-        self.box_filter = BoxFilter(self.cfg.filter)
-        self.ground_filter = GroundFilter(self.cfg.filter)
-        self.controller = FollowController(self.cfg.follow)
-        self.governor = SafetyGovernor(self.cfg.safety)
-        self.shared = _Shared()
+        self.pipeline = FollowPipeline(camera, self.cfg.follow, self.cfg.safety, self.cfg.filter)
+        self.lock = threading.Lock()  # pipeline state + recording order
+        self._seq = 0
+        self._events_recorded = 0
+        self._truth = None
         self.stop = threading.Event()
         self.end_state = "not started"
         self.t0 = time.monotonic()
@@ -103,14 +106,41 @@ class Mission:
         self.latencies: list[float] = []
         self.setpoint_times: list[float] = []
         self._latency_capture: float | None = None
+        self._last_measured_capture: float | None = None
         self.phase = "connect"
+
+    @property
+    def governor(self):
+        return self.pipeline.governor
 
     def t(self) -> float:
         return time.monotonic() - self.t0
 
     def event(self, kind: str, detail: str) -> None:
-        self.governor.events.append(SafetyEvent(time.monotonic(), kind, detail))
+        with self.lock:
+            self.governor.events.append(SafetyEvent(time.monotonic(), kind, detail))
+            self._record_new_events()
         log.info("%s: %s", kind, detail)
+
+    # -- recording (always under self.lock) ----------------------------------------------------
+    def _record(self, topic: str, t: float, payload: dict) -> None:
+        self._seq += 1
+        if self.recorder is not None:
+            self.recorder.event(topic, t, {"seq": self._seq, **payload})
+
+    def _record_new_events(self) -> None:
+        events = self.governor.events
+        if self.recorder is not None:
+            for e in events[self._events_recorded:]:
+                self.recorder.safety_event(e.t, e.kind, e.detail)
+        self._events_recorded = len(events)
+
+    def _record_frame(self, frame: Frame) -> None:
+        if self.recorder is None:
+            return
+        self.recorder.frame(frame.index, frame.capture_time, frame.image)
+        if frame.truth is not None:
+            self.recorder.truth(frame.index, frame.capture_time, frame.truth)
 
     # -- phases ------------------------------------------------------------------------------
     def run(self) -> dict:
@@ -125,7 +155,10 @@ class Mission:
             self.phase = "acquire"
             first = self._acquire(timeout=15.0)
             self.phase = "follow"
-            self.controller.activate(self.link.snapshot().velocity_ned)
+            velocity = [float(v) for v in self.link.snapshot().velocity_ned]
+            with self.lock:
+                self.pipeline.activate(velocity)
+                self._record(ACTIVATE, time.monotonic(), {"velocity_ned": velocity})
             self.link.start_follow()
             self._follow(first)
         except LinkError as exc:
@@ -143,17 +176,28 @@ class Mission:
                 time.sleep(0.01)
                 continue
             requested = self.gcs.take_requested_box() if self.gcs is not None else None
+            origin = "ground station" if requested else "config" if self.cfg.initial_box else "simulator"
             box = requested or self.cfg.initial_box or (frame.truth.box if frame.truth is not None else None)
             if box is None:
                 continue
+            self._record_frame(frame)
             self.tracker.init(frame.image, box)
-            self._fuse(frame, box, 1.0)
-            with self.shared.lock:
-                self.shared.pipeline_time = frame.capture_time
-                self.shared.truth = frame.truth
+            self._initialise(frame, box, origin, retarget=False)
             log.info("target acquired at %s", [round(v, 1) for v in box])
             return frame
         raise LinkError("no target to acquire: give --box, or use a simulated source that announces the target")
+
+    def _initialise(self, frame: Frame, box, origin: str, retarget: bool) -> None:
+        """The tracker was (re)initialised on `frame`: the box itself is the first measurement."""
+        box = tuple(float(v) for v in box)
+        pose = self._pose_at(frame.capture_time)
+        with self.lock:
+            if retarget:
+                self.pipeline.retarget()
+            self._record(INIT, frame.capture_time, {"frame_index": frame.index, "capture_time": frame.capture_time,
+                                                    "box": list(box), "origin": origin, "retarget": retarget})
+            self._apply_measurement(frame, box, 1.0, True, pose, initial=True)
+            self._truth = frame.truth
 
     def _follow(self, first: Frame) -> None:
         streamer = threading.Thread(target=self._setpoint_loop, name="setpoints", daemon=True)
@@ -183,12 +227,13 @@ class Mission:
             return True
         box = self.gcs.take_requested_box()
         if box is not None:
+            self._record_frame(frame)
             self.tracker.init(frame.image, box)
-            self.box_filter = BoxFilter(self.cfg.filter)
-            self._fuse(frame, box, 1.0)
+            self._initialise(frame, box, "ground station", retarget=True)
             self.event("retarget", f"ground station selected {[round(v) for v in box]}")
-        recent = self.box_filter.last_update is not None and frame.capture_time - self.box_filter.last_update < 0.5
-        self.gcs.stream_status(self.box_filter.box_at(frame.capture_time) if recent else None)
+        bf = self.pipeline.box_filter
+        recent = bf.last_update is not None and frame.capture_time - bf.last_update < 0.5
+        self.gcs.stream_status(bf.box_at(frame.capture_time) if recent else None)
         return False
 
     def _finish(self, action: str, why: str) -> None:
@@ -205,12 +250,19 @@ class Mission:
         log.info("mission end: %s (%s)", self.end_state, why)
 
     # -- vision ------------------------------------------------------------------------------
+    def _pose_at(self, t: float) -> Pose:
+        # the vehicle's attitude and position when the frame was captured, not the newest ones
+        return Pose.of(self.link.state_at(t) if hasattr(self.link, "state_at") else self.link.snapshot())
+
     def _process(self, frame: Frame) -> None:
+        self._record_frame(frame)
         if isinstance(self.tracker, TruthTracker):
             box, score = self.tracker.update_from_truth(frame.truth)
+            raw_box, valid = box, box is not None
         else:
             result = self.tracker.update(frame.image)
-            box, score = (result.box if result.valid else None), result.score
+            raw_box, valid, score = result.box, bool(result.valid), float(result.score)
+            box = result.box if result.valid else None
             if frame.truth is not None and frame.truth.box is not None:
                 self.ious.append(iou(result.box, frame.truth.box))
         self.frames += 1
@@ -218,27 +270,29 @@ class Mission:
             self.in_view.append(bool(frame.truth.in_view))
             if isinstance(self.tracker, TruthTracker) and frame.truth.box is not None:
                 self.ious.append(1.0)
-        if box is not None:
-            self._fuse(frame, box, score)
-        with self.shared.lock:
-            self.shared.pipeline_time = frame.capture_time
-            self.shared.truth = frame.truth
+        pose = self._pose_at(frame.capture_time)
+        with self.lock:
+            self._apply_measurement(frame, raw_box, score, valid, pose, initial=False)
+            self._truth = frame.truth
 
-    def _fuse(self, frame: Frame, box, score: float) -> None:
-        t = frame.capture_time
-        if not self.box_filter.update(tuple(box), score, t):
-            return
-        # the vehicle's attitude and position when the frame was captured, not the newest ones
-        state = self.link.state_at(t) if hasattr(self.link, "state_at") else self.link.snapshot()
-        u, v = self.camera.box_foot(self.box_filter.box_at(t))
-        point = self.camera.ground_point(u, v, state.position_ned, state.roll, state.pitch, state.yaw)
-        if point is None:
-            return
-        height = max(-float(state.position_ned[2]), 1.0)
-        if self.ground_filter.update(point, t, measurement_std=0.02 * height + 0.3):
-            with self.shared.lock:
-                self.shared.target_time = t
-                self.shared.last_frame_capture = t
+    def _apply_measurement(self, frame: Frame, raw_box, score: float, valid: bool, pose: Pose,
+                           initial: bool) -> None:
+        """Feed one frame's result to the pipeline and record inputs and outcome (caller holds the lock)."""
+        box = tuple(float(v) for v in raw_box) if raw_box is not None else None
+        outcome = self.pipeline.measure(frame.capture_time, box if valid else None, float(score), pose)
+        if outcome.ground_accepted:
+            self._last_measured_capture = frame.capture_time
+        self._record(MEASUREMENT, frame.capture_time, {
+            "frame_index": frame.index, "capture_time": frame.capture_time, "box": list(box) if box else None,
+            "score": float(score), "valid": bool(valid), "initial": initial, "pose": pose.to_dict(),
+            "accepted": outcome.accepted, "ground_point": outcome.ground_point,
+            "filter_box": list(self.pipeline.box_filter.box_at(frame.capture_time))
+            if self.pipeline.box_filter.last_update is not None else None})
+        if self.recorder is not None:
+            truth_box = frame.truth.box if frame.truth is not None else None
+            self.recorder.annotations(frame.capture_time, box if valid else None,
+                                      self.pipeline.box_filter.box_at(frame.capture_time)
+                                      if self.pipeline.box_filter.last_update is not None else None, truth_box)
 
     # -- setpoints ---------------------------------------------------------------------------
     def _setpoint_loop(self) -> None:
@@ -258,19 +312,17 @@ class Mission:
 
     def _tick(self, now: float, dt: float) -> None:
         state = self.link.snapshot()
-        with self.shared.lock:
-            pipeline_time, target_time = self.shared.pipeline_time, self.shared.target_time
-            capture, truth = self.shared.last_frame_capture, self.shared.truth
-        setpoint: VelocitySetpoint | None = None
-        if self.ground_filter.initialised:
-            est = self.ground_filter.state_at(now)
-            try:
-                setpoint = self.controller.update(dt, state.position_ned, state.yaw, est[:2], est[2:])
-            except (ValueError, FloatingPointError):
-                setpoint = None
-        out, action = self.governor.decide(SafetyInputs(now, setpoint, pipeline_time, target_time,
-                                                        state.position_ned, self.link.follow_mode_active(state),
-                                                        state.last_heartbeat))
+        inputs = TickInputs(now, dt, tuple(float(v) for v in state.position_ned), float(state.yaw),
+                            bool(self.link.follow_mode_active(state)), state.last_heartbeat)
+        with self.lock:
+            outcome = self.pipeline.tick(inputs)
+            capture, truth = self._last_measured_capture, self._truth
+            self._record(TICK, now, {**inputs.to_dict(), "setpoint": setpoint_to_list(outcome.setpoint),
+                                     "action": outcome.action, "command": outcome.command,
+                                     "target_estimate": outcome.target_estimate,
+                                     "velocity_ned": [float(v) for v in state.velocity_ned]})
+            self._record_new_events()
+        out = outcome.setpoint
         if out is not None:
             try:
                 self.link.send_velocity(out.north, out.east, out.down, out.yaw_rate)
@@ -282,22 +334,20 @@ class Mission:
             except (LinkError, OSError) as exc:
                 self.event("send_failed", str(exc))
         self._measure(state, truth)
-        self._act(action)
+        self._act(outcome.command)
 
-    def _act(self, action: str) -> None:
-        if action == CONTINUE:
+    def _act(self, command: str | None) -> None:
+        if command is None:
             return
-        if action == RELEASE:
+        if command == CMD_RELEASE:
             self.end_state = "released to the operator"
             self.stop.set()
-        elif action == HOLD and not self.governor.commanded_exit:
-            self.governor.commanded_exit = True
+        elif command == CMD_HOLD:
             self._safe_call(self.link.hold)
-        elif action == RESUME:
-            self.governor.commanded_exit = False
+        elif command == CMD_RESUME:
             self._safe_call(self.link.start_follow)
-        elif action in (RETURN, LAND):
-            self._finish(action, "safety")
+        elif command in (CMD_RETURN, CMD_LAND):
+            self._finish(command, "safety")
             self.stop.set()
 
     def _safe_call(self, call) -> None:

@@ -10,6 +10,8 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import asdict, is_dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 
 from .common import CommandError, parse_box
@@ -43,6 +45,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--distance", type=float, default=15.0, help="stand-off distance (m)")
     p.add_argument("--sim-boot-time", type=float, help="simulated seconds until armable (default: the autopilot's)")
     p.add_argument("--report", default="runs/fly/report.json", help="JSON report path")
+    rec = p.add_argument_group("recording (every run records one MCAP file; see README: Recorded flights)")
+    rec.add_argument("--record", help="MCAP recording path (default: runs/fly/<UTC time>.mcap)")
+    rec.add_argument("--no-record", action="store_true", help="do not record this run")
+    rec.add_argument("--record-format", choices=["jpeg", "png", "none"], default="jpeg",
+                     help="camera frames in the recording: jpeg (small), png (lossless: exact tracker reruns), none")
+    rec.add_argument("--record-quality", type=int, default=90, help="JPEG quality of recorded frames (1-100)")
+    rec.add_argument("--record-fps", type=float, help="store at most this many frames per second (default: all)")
+    rec.add_argument("--tlog", help="also write the MAVLink traffic of the link as a .tlog (pymavlink link)")
+    rec.add_argument("--video", help="after the run: the overlay video (.mp4), from the recording")
+    rec.add_argument("--plot", help="after the run: the flight plot (.png), from the recording")
     p.set_defaults(run=run)
 
 
@@ -86,6 +98,31 @@ def _tracker(args: argparse.Namespace):
     return create_tracker(args.tracker, args.checkpoint)
 
 
+def _recording_path(args: argparse.Namespace) -> Path | None:
+    if args.no_record:
+        if args.video or args.plot:
+            raise CommandError("--video and --plot are made from the recording: drop --no-record")
+        return None
+    if args.record:
+        return Path(args.record)
+    return Path("runs/fly") / (datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ") + ".mcap")
+
+
+def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg) -> dict:
+    runtime = getattr(tracker, "config", None)
+    return {
+        "argv": sys.argv[1:],
+        "mission": {"follow": asdict(cfg.follow), "safety": asdict(cfg.safety), "filter": asdict(cfg.filter),
+                    "setpoint_hz": cfg.setpoint_hz, "seconds": cfg.seconds, "end_action": cfg.end_action},
+        "camera": asdict(camera),
+        "tracker": {"name": getattr(tracker, "name", args.tracker), "spec": args.tracker,
+                    "checkpoint": str(Path(args.checkpoint).resolve()) if args.checkpoint else None,
+                    "runtime": asdict(runtime) if is_dataclass(runtime) else None},
+        "autopilot": args.autopilot, "link": args.link, "simulated": bool(args.sim), "seed": args.seed,
+        "world": asdict(world_cfg) if world_cfg is not None else None,
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     from companion.control import FollowConfig
     from companion.geometry import CameraModel
@@ -94,6 +131,14 @@ def run(args: argparse.Namespace) -> int:
     from companion.vehicle.mavsdk_link import MavsdkLink
     from companion.vehicle.pymavlink_link import PymavlinkLink
 
+    from companion.recording import Recorder, RecordingConfig
+    from companion.tlog import MavlinkTap
+
+    record_path = _recording_path(args)
+    if args.tlog and args.link != "pymavlink":
+        raise CommandError("--tlog needs --link pymavlink (MAVSDK keeps its MAVLink traffic to itself)")
+    record_cfg = RecordingConfig(image_format=args.record_format, jpeg_quality=args.record_quality,
+                                 image_fps=args.record_fps)
     tracker = _tracker(args)
     log.info("tracker: %s", getattr(tracker, "name", args.tracker))
     cfg = MissionConfig(seconds=args.seconds, takeoff=not args.no_takeoff, end_action=args.end,
@@ -101,7 +146,9 @@ def run(args: argparse.Namespace) -> int:
                         follow=FollowConfig(standoff_m=args.distance, height_m=args.height),
                         ready_timeout_s=180.0)
     sim_proc = None
-    source = link = None
+    source = link = recorder = tap = mission = None
+    world_cfg = None
+    recording_stats = None
     try:
         if args.sim:
             from sim_bridge.bridge import SimCameraBridge
@@ -112,9 +159,9 @@ def run(args: argparse.Namespace) -> int:
             cam_cfg = CameraConfig()
             boot = args.sim_boot_time if args.sim_boot_time is not None else (5.0 if args.autopilot == "px4" else 40.0)
             # the target waits where the camera will look after takeoff, until the vehicle is up
-            world = World.build(WorldConfig(seed=args.seed, start_ne=(args.distance, 0.0),
-                                            start_delay_s=boot + args.height / 1.5 + 8.0,
-                                            duration_s=args.seconds + 120.0))
+            world_cfg = WorldConfig(seed=args.seed, start_ne=(args.distance, 0.0),
+                                    start_delay_s=boot + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
+            world = World.build(world_cfg)
             source = SimulatedCamera(SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed))
             camera = CameraModel(cam_cfg.width, cam_cfg.height, cam_cfg.hfov_deg, cam_cfg.mount_pitch_deg, cam_cfg.gimbal)
         else:
@@ -124,16 +171,26 @@ def run(args: argparse.Namespace) -> int:
             source = FolderSource(args.source) if Path(args.source).is_dir() else VideoSource(args.source)
             camera = CameraModel()
         link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot)
+        if record_path is not None:
+            recorder = Recorder(record_path, _run_config(args, cfg, camera, tracker, world_cfg), record_cfg)
+            log.info("recording to %s", record_path)
+        if isinstance(link, PymavlinkLink) and (recorder is not None or args.tlog):
+            tap = MavlinkTap(args.tlog, recorder)
+            link.attach_tap(tap)
         gcs = None
         if isinstance(link, PymavlinkLink):  # the camera-tracking protocol rides on the pymavlink link
             from companion.gcs import GroundStationInterface
 
             gcs = GroundStationInterface(link, camera.width, camera.height)
-        mission = Mission(link, source, tracker, camera, cfg, gcs=gcs)
+        mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder)
         report = mission.run()
     finally:
         if link is not None:
             link.close()
+        if tap is not None:
+            tap.close()
+        if recorder is not None:
+            recording_stats = recorder.close(summary=mission.report() if mission is not None else None)
         if source is not None:
             source.close()
         if sim_proc is not None:
@@ -144,6 +201,20 @@ def run(args: argparse.Namespace) -> int:
                 sim_proc.kill()
     report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
                   simulated=bool(args.sim), seed=args.seed)
+    outputs = {}
+    if recording_stats is not None:
+        report["recording"] = recording_stats
+        outputs["recording"] = recording_stats["path"]
+        if args.video or args.plot:
+            from companion.commands.replay import write_outputs
+            from companion.recording_reader import read_recording
+            from companion.replay import replay
+
+            recording = read_recording(record_path)
+            outputs.update(write_outputs(recording, replay(recording, "recorded", progress=False), args.video,
+                                         args.plot, args.tlog, progress=False))
+    if args.tlog:
+        outputs["tlog"] = args.tlog
     out = Path(args.report)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
@@ -153,6 +224,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"distance error mean {_num(d['mean'])} m, RMS {_num(d['rms'])} m; height error RMS {_num(h['rms'])} m; "
           f"setpoints {report['setpoint_rate_hz']:.1f} Hz; latency p50 {_num(report['latency_ms']['p50'])} ms")
     print(f"{len(report['safety_events'])} safety events; report: {out}")
+    for name, path in outputs.items():
+        print(f"{name}: {path}")
     return 0 if not report["end_state"].startswith("failed") else 1
 
 

@@ -53,9 +53,16 @@ class PymavlinkLink:
         self._acks: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self.on_message: Callable[[object], None] | None = None  # e.g. camera-tracking commands
+        self.tap = None  # companion.tlog.MavlinkTap: every message in and out, for .tlog and recording
         self.sent_setpoints = 0
         self._thread = threading.Thread(target=self._receive, name="mavlink-rx", daemon=True)
         self._thread.start()
+
+    def attach_tap(self, tap) -> None:
+        """Log both directions: received messages from the receive thread, sent ones from pymavlink's
+        send callback (every thread that sends goes through it)."""
+        self.tap = tap
+        self.conn.mav.set_send_callback(tap.sent)
 
     # -- receiving ---------------------------------------------------------------------------
     def _receive(self) -> None:
@@ -77,6 +84,9 @@ class PymavlinkLink:
                 continue
             if msg is None:
                 continue
+            tap = self.tap
+            if tap is not None and msg.get_type() != "BAD_DATA":
+                tap.received(msg)
             try:
                 self._handle(msg)
             except Exception as exc:  # a malformed message must not kill the link thread

@@ -1,0 +1,155 @@
+"""The follow pipeline without I/O: box filter -> camera geometry -> ground filter -> controller ->
+safety governor, driven by explicit inputs (a measurement, a setpoint tick).
+
+Live missions and replays both run this class. Every input that reaches it is recorded, in the
+order it was applied (the mission holds one lock around each call and its recording), so a
+replay that feeds the recorded inputs back gets the recorded setpoints bit for bit; a replay
+that reruns the tracker changes only the boxes and shows what that does downstream.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from .control import FollowConfig, FollowController, VelocitySetpoint
+from .filter import BoxFilter, FilterConfig, GroundFilter
+from .geometry import CameraModel
+from .safety import HOLD, LAND, RELEASE, RESUME, RETURN, SafetyConfig, SafetyGovernor, SafetyInputs
+
+Box = tuple[float, float, float, float]
+
+# what the mission must do on the link after a tick (None: nothing beyond sending the setpoint)
+CMD_HOLD, CMD_RESUME, CMD_RETURN, CMD_LAND, CMD_RELEASE = "hold", "resume", "return", "land", "release"
+
+
+@dataclass(frozen=True)
+class Pose:
+    """The vehicle's position and attitude at one instant (a frame's capture time)."""
+
+    position_ned: tuple[float, float, float]
+    roll: float
+    pitch: float
+    yaw: float
+
+    @classmethod
+    def of(cls, state: Any) -> "Pose":
+        return cls(tuple(float(v) for v in state.position_ned), float(state.roll), float(state.pitch),
+                   float(state.yaw))
+
+    def to_dict(self) -> dict:
+        return {"position_ned": list(self.position_ned), "roll": self.roll, "pitch": self.pitch, "yaw": self.yaw}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> "Pose":
+        return cls(tuple(float(v) for v in data["position_ned"]), float(data["roll"]), float(data["pitch"]),
+                   float(data["yaw"]))
+
+
+@dataclass(frozen=True)
+class TickInputs:
+    """What one setpoint tick reads from the outside world."""
+
+    now: float
+    dt: float
+    position_ned: tuple[float, float, float]
+    yaw: float
+    follow_mode_active: bool
+    last_heartbeat: float | None
+
+    def to_dict(self) -> dict:
+        return {"now": self.now, "dt": self.dt, "position_ned": list(self.position_ned), "yaw": self.yaw,
+                "follow_mode_active": self.follow_mode_active, "last_heartbeat": self.last_heartbeat}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> "TickInputs":
+        hb = data["last_heartbeat"]
+        return cls(float(data["now"]), float(data["dt"]), tuple(float(v) for v in data["position_ned"]),
+                   float(data["yaw"]), bool(data["follow_mode_active"]), None if hb is None else float(hb))
+
+
+@dataclass(frozen=True)
+class TickOutcome:
+    setpoint: VelocitySetpoint | None  # what goes to the vehicle (None: send nothing)
+    action: str  # the governor's action
+    command: str | None  # a link command the mission must issue (hold, resume, return, land, release)
+    target_estimate: tuple[float, float, float, float] | None  # ground filter n, e, vn, ve at `now`
+
+
+@dataclass(frozen=True)
+class MeasureOutcome:
+    accepted: bool  # the box filter took the box
+    ground_point: tuple[float, float] | None  # where the box's foot meets the ground
+    ground_accepted: bool  # the ground filter took the point (the target counts as measured)
+
+
+def setpoint_to_list(sp: VelocitySetpoint | None) -> list[float] | None:
+    return None if sp is None else [sp.north, sp.east, sp.down, sp.yaw_rate]
+
+
+class FollowPipeline:
+    def __init__(self, camera: CameraModel, follow: FollowConfig, safety: SafetyConfig,
+                 filter_cfg: FilterConfig) -> None:
+        self.camera = camera
+        self.filter_cfg = filter_cfg
+        self.box_filter = BoxFilter(filter_cfg)
+        self.ground_filter = GroundFilter(filter_cfg)
+        self.controller = FollowController(follow)
+        self.governor = SafetyGovernor(safety)
+        self.pipeline_time: float | None = None  # capture time of the newest frame processed
+        self.target_time: float | None = None  # capture time of the newest accepted ground measurement
+
+    def retarget(self) -> None:
+        """A new target box from the operator: the old box track says nothing about it."""
+        self.box_filter = BoxFilter(self.filter_cfg)
+
+    def activate(self, vehicle_velocity_ned) -> None:
+        self.controller.activate(np.asarray(vehicle_velocity_ned, dtype=float))
+
+    def measure(self, capture_time: float, box: Box | None, score: float, pose: Pose) -> MeasureOutcome:
+        """One processed frame: `box` None means the tracker gave nothing usable for it."""
+        self.pipeline_time = capture_time
+        if box is None or not self.box_filter.update(tuple(box), score, capture_time):
+            return MeasureOutcome(False, None, False)
+        u, v = self.camera.box_foot(self.box_filter.box_at(capture_time))
+        position = np.asarray(pose.position_ned, dtype=float)
+        point = self.camera.ground_point(u, v, position, pose.roll, pose.pitch, pose.yaw)
+        if point is None:
+            return MeasureOutcome(True, None, False)
+        height = max(-float(position[2]), 1.0)
+        ok = self.ground_filter.update(point, capture_time, measurement_std=0.02 * height + 0.3)
+        if ok:
+            self.target_time = capture_time
+        return MeasureOutcome(True, (float(point[0]), float(point[1])), bool(ok))
+
+    def tick(self, x: TickInputs) -> TickOutcome:
+        position = np.asarray(x.position_ned, dtype=float)
+        setpoint: VelocitySetpoint | None = None
+        estimate = None
+        if self.ground_filter.initialised:
+            est = self.ground_filter.state_at(x.now)
+            estimate = tuple(float(v) for v in est)
+            try:
+                setpoint = self.controller.update(x.dt, position, x.yaw, est[:2], est[2:])
+            except (ValueError, FloatingPointError):
+                setpoint = None
+        out, action = self.governor.decide(SafetyInputs(x.now, setpoint, self.pipeline_time, self.target_time,
+                                                        position, x.follow_mode_active, x.last_heartbeat))
+        return TickOutcome(out, action, self._command(action), estimate)  # type: ignore[arg-type]
+
+    def _command(self, action: str) -> str | None:
+        if action == RELEASE:
+            return CMD_RELEASE
+        if action == HOLD and not self.governor.commanded_exit:
+            self.governor.commanded_exit = True
+            return CMD_HOLD
+        if action == RESUME:
+            self.governor.commanded_exit = False
+            return CMD_RESUME
+        if action == RETURN:
+            return CMD_RETURN
+        if action == LAND:
+            return CMD_LAND
+        return None

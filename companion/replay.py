@@ -1,0 +1,206 @@
+"""Replay a recorded flight through the same pipeline: recorded inputs in, setpoints compared.
+
+Three ways to get each frame's box:
+- `recorded`: the tracker outputs stored in the recording. Same code, same inputs in the same
+  order, so the setpoints must equal the recorded ones exactly (max difference 0.0).
+- `truth`: the simulator's true box (what `--tracker truth` flew with).
+- a tracker (spiking or OpenCV): run again on the recorded frames. With the flight's own
+  checkpoint and lossless (png) frames the setpoints agree to float tolerance; with another
+  tracker or config the report shows what changed: IoU against truth, setpoint differences.
+
+The vehicle side is open loop: vehicle states and tick times are the recorded ones, so a
+replay answers "what would this tracker have commanded here", not "where would it have flown".
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from tracker.base import iou
+
+from .control import FollowConfig
+from .filter import FilterConfig
+from .geometry import CameraModel
+from .pipeline import FollowPipeline, Pose, TickInputs, setpoint_to_list
+from .recording import RecordingError
+from .recording_reader import Recording
+from .safety import SafetyConfig
+
+log = logging.getLogger(__name__)
+
+RECORDED, TRUTH = "recorded", "truth"
+
+
+@dataclass
+class FrameRow:
+    """One processed frame as the replay saw it (for the overlay video and plots)."""
+
+    frame_index: int
+    t: float
+    box: tuple | None  # the replayed tracker's box (None: nothing usable)
+    score: float
+    filter_box: tuple | None
+    truth_box: tuple | None
+    recorded_box: tuple | None
+
+
+@dataclass
+class TickRow:
+    t: float
+    position_ned: tuple
+    setpoint: list | None
+    recorded_setpoint: list | None
+    target_estimate: tuple | None
+    action: str
+
+
+@dataclass
+class ReplayResult:
+    report: dict
+    frames: list[FrameRow] = field(default_factory=list)
+    ticks: list[TickRow] = field(default_factory=list)
+
+
+def build_pipeline(config: dict) -> FollowPipeline:
+    try:
+        mission, camera = config["mission"], config["camera"]
+        return FollowPipeline(CameraModel(**camera), FollowConfig(**mission["follow"]),
+                              SafetyConfig(**mission["safety"]), FilterConfig(**mission["filter"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordingError(f"the recording's run config cannot rebuild the pipeline: {exc}") from None
+
+
+def _truth_box(truth: dict | None) -> tuple | None:
+    if truth is None or truth.get("box") is None:
+        return None
+    return tuple(float(v) for v in truth["box"])
+
+
+def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True) -> ReplayResult:
+    """Run the recording's pipeline events again. `tracker`: RECORDED, TRUTH or a Tracker object."""
+    if not recording.events:
+        raise RecordingError(f"{recording.path} holds no pipeline events to replay (did the run reach acquisition?)")
+    mode = tracker if isinstance(tracker, str) else "rerun"
+    if mode not in (RECORDED, TRUTH, "rerun"):
+        raise RecordingError(f"unknown replay tracker {tracker!r}")
+    if mode == "rerun" and not recording.images:
+        raise RecordingError(f"{recording.path} stores no camera frames (recorded with images off): "
+                             "only --tracker recorded or truth can replay it")
+    pipeline = build_pipeline(recording.config)
+    result = ReplayResult({})
+    diffs: list[float] = []
+    mismatches = commands_differ = missing = 0
+    ious: list[float] = []
+    recorded_ious: list[float] = []
+    tracker_ready = False
+    for ev in tqdm(recording.events, desc="replay", unit="event", disable=not progress, dynamic_ncols=True):
+        topic = ev["topic"]
+        if topic == "/companion/init":
+            if ev.get("retarget"):
+                pipeline.retarget()
+            if mode == "rerun":
+                image = recording.image(int(ev["frame_index"]))
+                if image is None:
+                    raise RecordingError(f"{recording.path}: the frame the tracker was initialised on "
+                                         f"({ev['frame_index']}) is not stored; cannot rerun a tracker")
+                tracker.init(image, tuple(ev["box"]))
+                tracker_ready = True
+        elif topic == "/companion/activate":
+            pipeline.activate(ev["velocity_ned"])
+        elif topic == "/companion/measurement":
+            index = int(ev["frame_index"])
+            truth = recording.truth.get(index)
+            truth_box = _truth_box(truth)
+            recorded_box = tuple(ev["box"]) if ev["box"] is not None else None
+            raw, score, valid = recorded_box, float(ev["score"]), bool(ev["valid"])
+            if not ev["initial"]:
+                if mode == TRUTH:
+                    ok = truth_box is not None and truth is not None and truth["visibility"] >= 0.3
+                    raw, score, valid = (truth_box, 1.0, True) if ok else (None, 0.0, False)
+                elif mode == "rerun":
+                    image = recording.image(index)
+                    if image is None or not tracker_ready:
+                        missing += 1
+                        raw, score, valid = None, 0.0, False
+                    else:
+                        out = tracker.update(image)
+                        raw, score, valid = tuple(float(v) for v in out.box), float(out.score), bool(out.valid)
+                if truth_box is not None:
+                    if raw is not None:
+                        ious.append(iou(raw, truth_box))
+                    if recorded_box is not None:
+                        recorded_ious.append(iou(recorded_box, truth_box))
+            box = raw if valid else None
+            pipeline.measure(float(ev["capture_time"]), box, score, Pose.from_dict(ev["pose"]))
+            bf = pipeline.box_filter
+            result.frames.append(FrameRow(index, float(ev["capture_time"]), box, score,
+                                          bf.box_at(float(ev["capture_time"])) if bf.last_update is not None else None,
+                                          truth_box, recorded_box))
+        elif topic == "/companion/tick":
+            inputs = TickInputs.from_dict(ev)
+            out = pipeline.tick(inputs)
+            mine, theirs = setpoint_to_list(out.setpoint), ev["setpoint"]
+            if (mine is None) != (theirs is None):
+                mismatches += 1
+            elif mine is not None:
+                diffs.append(max(abs(a - b) for a, b in zip(mine, theirs)))
+            if out.command != ev["command"]:
+                commands_differ += 1
+            result.ticks.append(TickRow(inputs.now, inputs.position_ned, mine, theirs, out.target_estimate, out.action))
+    if missing:
+        log.warning("%d frames had no stored image: the rerun tracker skipped them", missing)
+    result.report = _report(recording, mode, tracker, result, diffs, mismatches, commands_differ, missing, ious,
+                            recorded_ious)
+    return result
+
+
+def _report(recording: Recording, mode: str, tracker: Any, result: ReplayResult, diffs: list[float],
+            mismatches: int, commands_differ: int, missing: int, ious: list[float],
+            recorded_ious: list[float]) -> dict:
+    truth = [recording.truth.get(f.frame_index) for f in result.frames]
+    in_view = [bool(t["in_view"]) for t in truth if t is not None]
+    return {
+        "recording": str(recording.path),
+        "complete": recording.complete,
+        "truncated": recording.truncated,
+        "mode": mode,
+        "tracker": getattr(tracker, "name", mode) if mode == "rerun" else mode,
+        "recorded_tracker": recording.config.get("tracker", {}).get("name"),
+        "frames": len(result.frames),
+        "ticks": len(result.ticks),
+        "frames_without_image": missing,
+        "setpoints_compared": len(diffs),
+        "setpoint_max_abs_diff": float(max(diffs)) if diffs else 0.0,
+        "setpoint_mean_abs_diff": float(np.mean(diffs)) if diffs else 0.0,
+        "setpoint_sent_mismatches": mismatches,
+        "commands_differ": commands_differ,
+        "exact": mismatches == 0 and commands_differ == 0 and (max(diffs) if diffs else 0.0) == 0.0,
+        "tracker_iou_mean": float(np.mean(ious)) if ious else None,
+        "recorded_tracker_iou_mean": float(np.mean(recorded_ious)) if recorded_ious else None,
+        "in_view_fraction": float(np.mean(in_view)) if in_view else None,
+        "safety_events": len(recording.safety),
+    }
+
+
+def distance_errors(recording: Recording, result: ReplayResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, horizontal distance - standoff, height error) per tick, against the nearest truth."""
+    truth = sorted((t["capture_time"], t["target_ned"]) for t in recording.truth.values() if t.get("target_ned"))
+    follow = recording.config["mission"]["follow"]
+    if not truth or not result.ticks:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    times = np.array([c for c, _ in truth])
+    targets = np.array([p for _, p in truth], dtype=float)
+    ts, dist, height = [], [], []
+    for row in result.ticks:
+        k = int(np.clip(np.searchsorted(times, row.t), 0, len(times) - 1))
+        n, e, d = row.position_ned
+        ts.append(row.t)
+        dist.append(math.hypot(n - targets[k][0], e - targets[k][1]) - follow["standoff_m"])
+        height.append(-d - follow["height_m"])
+    return np.array(ts), np.array(dist), np.array(height)
