@@ -1,0 +1,174 @@
+"""The MCAP recording file itself: round trip, crash safety, bad files (no simulator needed)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from mcap.writer import Writer
+
+from companion.cli import main
+from companion.recording import Recorder, RecordingConfig, RecordingError
+from companion.recording_reader import read_recording
+
+RUN = {"mission": {}, "camera": {}, "tracker": {"name": "test"}}
+
+
+def _image(seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, size=(48, 64, 3), dtype=np.uint8)
+
+
+def test_round_trip_keeps_values_bit_for_bit(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, RUN, RecordingConfig(image_format="png"))
+    t0 = time.monotonic()
+    values = [0.1 + 1e-17 * k for k in range(5)] + [1 / 3, float("nan")]
+    for k in range(20):
+        rec.frame(k, t0 + 0.05 * k, _image(k))
+        rec.truth(k, t0 + 0.05 * k, SimpleNamespace(box=(1.5, 2.25, 10.0, 12.0), visibility=0.9, in_view=True,
+                                                       target_ned=(3.0, 4.0)))
+        rec.event("/companion/tick", t0 + 0.05 * k, {"seq": k, "now": t0 + 0.05 * k, "values": values,
+                                                     "array": np.arange(3.0) / 7})
+    rec.safety_event(t0 + 0.3, "stale", "no vision result")
+    stats = rec.close({"end_state": "hold"})
+    assert stats["images"] == 20 and stats["error"] is None
+    back = read_recording(path)
+    assert back.complete and back.truncated is None
+    assert back.config["tracker"]["name"] == "test"
+    ticks = back.of("/companion/tick")
+    assert [e["seq"] for e in ticks] == list(range(20))
+    assert ticks[3]["now"] == t0 + 0.15  # floats survive JSON exactly
+    assert ticks[0]["values"][:6] == values[:6] and np.isnan(ticks[0]["values"][6])
+    assert ticks[0]["array"] == (np.arange(3.0) / 7).tolist()
+    assert np.array_equal(back.image(7), _image(7))  # png is lossless
+    assert back.truth[5]["box"] == [1.5, 2.25, 10.0, 12.0]
+    assert back.safety[0]["kind"] == "stale" and abs(back.safety[0]["t"] - (t0 + 0.3)) < 1e-6
+    assert back.summary["summary"] == {"end_state": "hold"}
+
+
+def test_jpeg_frames_are_smaller_and_close(tmp_path):
+    import cv2
+
+    img = cv2.GaussianBlur(np.random.default_rng(1).integers(0, 256, (96, 128, 3), dtype=np.uint8), (7, 7), 2.0)
+    sizes = {}
+    for fmt in ("png", "jpeg"):
+        rec = Recorder(tmp_path / f"{fmt}.mcap", RUN, RecordingConfig(image_format=fmt, jpeg_quality=90))
+        rec.frame(0, time.monotonic(), img)
+        rec.close()
+        back = read_recording(tmp_path / f"{fmt}.mcap")
+        sizes[fmt] = len(back.images[0][1])
+        assert np.abs(back.image(0).astype(int) - img).mean() < 4.0
+    assert sizes["jpeg"] < sizes["png"]
+
+
+def test_frame_rate_limit_stores_fewer_frames(tmp_path):
+    rec = Recorder(tmp_path / "r.mcap", RUN, RecordingConfig(image_fps=5.0))
+    t0 = time.monotonic()
+    for k in range(40):  # 2 s at 20 fps
+        rec.frame(k, t0 + 0.05 * k, _image(k))
+    rec.close()
+    assert sorted(read_recording(tmp_path / "r.mcap").images) == list(range(0, 40, 4))
+
+
+WRITER = textwrap.dedent("""
+    import sys, time
+    from companion.recording import Recorder, RecordingConfig
+    rec = Recorder(sys.argv[1], {"mission": {}, "camera": {}}, RecordingConfig(flush_s=0.2))
+    k = 0
+    while True:
+        rec.event("/companion/tick", time.monotonic(), {"seq": k, "payload": "x" * 200})
+        k += 1
+        if k == 50:
+            print("ready", flush=True)
+        time.sleep(0.005)
+""")
+
+
+def test_a_killed_run_leaves_a_readable_file(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(1.5)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    back = read_recording(path)
+    assert not back.complete  # no summary, no footer
+    seqs = [e["seq"] for e in back.of("/companion/tick")]
+    assert len(seqs) > 50 and seqs == list(range(len(seqs)))  # a gap-free prefix
+
+
+def test_truncated_file_reads_up_to_its_last_complete_chunk(tmp_path):
+    path = tmp_path / "full.mcap"
+    rec = Recorder(path, RUN, RecordingConfig(chunk_bytes=4096, image_format="png"))
+    t0 = time.monotonic()
+    for k in range(60):
+        rec.frame(k, t0 + 0.05 * k, _image(k))
+        rec.event("/companion/tick", t0 + 0.05 * k, {"seq": k})
+    rec.close()
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    back = read_recording(cut)
+    assert back.truncated is not None
+    seqs = [e["seq"] for e in back.of("/companion/tick")]
+    assert 0 < len(seqs) < 60 and seqs == list(range(len(seqs)))
+
+
+def test_corrupt_chunk_stops_reading_there(tmp_path):
+    path = tmp_path / "full.mcap"
+    rec = Recorder(path, RUN, RecordingConfig(chunk_bytes=2048, image_format="png"))
+    t0 = time.monotonic()
+    for k in range(40):
+        rec.frame(k, t0 + 0.05 * k, _image(k))
+        rec.event("/companion/tick", t0 + 0.05 * k, {"seq": k})
+    rec.close()
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 64] = bytes(64)  # damage a chunk in the middle
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    back = read_recording(bad)
+    assert back.truncated is not None
+    assert 0 < len(back.of("/companion/tick")) < 40
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"", "not an MCAP file"),
+    (b"hello world, this is not a recording at all" * 10, "not an MCAP file"),
+    (b"\x89MCAP0\r\n", "damaged before its first complete chunk"),
+])
+def test_bad_files_give_clear_errors(tmp_path, content, message):
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(RecordingError, match=message):
+        read_recording(path)
+
+
+def test_foreign_mcap_is_named_as_such(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start(profile="ros2", library="test")
+        sid = writer.register_schema("x", "jsonschema", b"{}")
+        ch = writer.register_channel("/chatter", "json", sid)
+        writer.add_message(ch, log_time=1, data=json.dumps({"a": 1}).encode(), publish_time=1)
+        writer.finish()
+    with pytest.raises(RecordingError, match="not a statrack recording"):
+        read_recording(path)
+
+
+def test_replay_cli_reports_bad_files_without_traceback(tmp_path, capsys):
+    missing = tmp_path / "nothing.mcap"
+    assert main(["replay", str(missing)]) == 2
+    assert "recording not found" in capsys.readouterr().err
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x00" * 100)
+    assert main(["replay", str(junk)]) == 2
+    err = capsys.readouterr().err
+    assert "not an MCAP file" in err and "Traceback" not in err
