@@ -37,14 +37,41 @@ class WorldConfig:
     lighting_change: bool = True
     ground_seed: int | None = None  # None: the world seed; many worlds can share a few grounds (training)
     start_delay_s: float = 0.0  # the target waits this long (autopilot boot and takeoff) before moving
+    # A scripted drive instead of random segments: (kind, seconds, speed m/s, turn rate rad/s) rows,
+    # kind one of straight | turn | stop. After the script the target keeps its last speed and turn.
+    script: tuple[tuple[str, float, float, float], ...] | None = None
+    distractor_cross_s: float | None = None  # the first distractor crosses the target's path this long after it starts
+    bridge_at_s: float | None = None  # the bridge spans the target's path where it is this long after it starts
 
     def __post_init__(self) -> None:
+        if self.script is not None:
+            rows = tuple(tuple(r) for r in self.script)
+            for row in rows:
+                if len(row) != 4 or row[0] not in ("straight", "turn", "stop") or float(row[1]) <= 0:
+                    raise ValueError(f"script rows are (straight|turn|stop, seconds > 0, speed, turn rate), got {row}")
+            object.__setattr__(self, "script", rows)
         if self.pattern not in PATTERNS:
             raise ValueError(f"pattern must be one of {', '.join(PATTERNS)}, got {self.pattern!r}")
         if self.target_kind not in TARGET_KINDS:
             raise ValueError(f"target_kind must be one of {', '.join(TARGET_KINDS)}, got {self.target_kind!r}")
         if not 0 < self.max_speed <= 30:
             raise ValueError("max_speed must be in (0, 30] m/s")
+
+
+# The `make run` scenario: turns both ways, two stop-and-go halts, a look-alike crossing at 40 s
+# and a bridge (a short occlusion) over the road at 75 s.
+DEMO_SCRIPT = (("straight", 12.0, 5.0, 0.0), ("turn", 10.0, 5.0, 0.25), ("straight", 8.0, 6.0, 0.0),
+               ("stop", 5.0, 0.0, 0.0), ("straight", 10.0, 6.0, 0.0), ("turn", 12.0, 5.0, -0.2),
+               ("straight", 10.0, 7.0, 0.0), ("stop", 4.0, 0.0, 0.0), ("straight", 8.0, 5.0, 0.0),
+               ("turn", 10.0, 4.0, 0.3), ("straight", 40.0, 5.0, 0.0))
+
+
+def demo_world(seed: int = 0, **overrides) -> "WorldConfig":
+    """The scripted follow-me scenario of `statrack fly --scenario demo` (and `make run`)."""
+    fields = dict(seed=seed, target_kind="car", script=DEMO_SCRIPT, distractors=1, distractor_cross_s=40.0,
+                  bridge=True, bridge_at_s=75.0, trees=25)
+    fields.update(overrides)
+    return WorldConfig(**fields)
 
 
 @dataclass(frozen=True)
@@ -207,6 +234,52 @@ def _trajectory(rng: np.random.Generator, cfg: WorldConfig, start: np.ndarray, h
     return out
 
 
+def _scripted_trajectory(cfg: WorldConfig, start: np.ndarray, heading: float, rate: float) -> np.ndarray:
+    """Integrate a WorldConfig.script with the same acceleration limits as the random drive."""
+    steps = int((cfg.duration_s + cfg.start_delay_s) * rate) + 2
+    dt = 1.0 / rate
+    out = np.zeros((steps, 5))
+    pos, speed = start.astype(np.float64).copy(), 0.0
+    wait_steps = int(cfg.start_delay_s * rate)
+    bounds = np.cumsum([float(r[1]) for r in cfg.script])
+    for k in range(steps):
+        if k < wait_steps:
+            out[k] = (pos[0], pos[1], heading, 0.0, 0.0)
+            continue
+        t = (k - wait_steps) * dt
+        row = cfg.script[min(int(np.searchsorted(bounds, t, side="right")), len(cfg.script) - 1)]
+        target_speed = 0.0 if row[0] == "stop" else float(row[2])
+        turn_rate = float(row[3]) if row[0] == "turn" else 0.0
+        speed += float(np.clip(target_speed - speed, -3.0 * dt, 2.0 * dt))
+        if float(np.hypot(*pos)) > 70.0:  # stay within the ground and the geofence: steer back home
+            error = math.atan2(-pos[1], -pos[0]) - heading
+            turn_rate = float(np.clip(math.atan2(math.sin(error), math.cos(error)), -0.3, 0.3))
+        heading += turn_rate * dt * min(speed / 2.0, 1.0)
+        velocity = speed * np.array([math.cos(heading), math.sin(heading)])
+        out[k] = (pos[0], pos[1], heading, velocity[0], velocity[1])
+        pos = pos + velocity * dt
+    return out
+
+
+def _crossing_trajectory(target: "MovingObject", at_s: float, cfg: WorldConfig, rate: float,
+                         speed: float) -> np.ndarray:
+    """A straight drive that crosses the target's path at right angles, at the target's position
+    `at_s` seconds after it starts moving (so the two are side by side in the image then)."""
+    n, e, heading = target.state(cfg.start_delay_s + at_s)[:3]
+    ahead = 8.0  # pass in front of the target rather than through it
+    n, e = n + ahead * math.cos(heading), e + ahead * math.sin(heading)
+    cross = heading + math.pi / 2
+    direction = np.array([math.cos(cross), math.sin(cross)])
+    steps = int((cfg.duration_s + cfg.start_delay_s) * rate) + 2
+    times = np.arange(steps) / rate - (cfg.start_delay_s + at_s)
+    points = np.array([n, e]) + times[:, None] * speed * direction
+    out = np.zeros((steps, 5))
+    out[:, :2] = points
+    out[:, 2] = cross
+    out[:, 3:] = speed * direction
+    return out
+
+
 @dataclass
 class World:
     config: WorldConfig
@@ -227,9 +300,10 @@ class World:
         rate = 20.0
         texture = target_texture(rng, cfg.target_kind)
         start = np.array(cfg.start_ne, dtype=np.float64)
-        target = MovingObject(length, width, texture,
-                              _trajectory(rng, cfg, start, float(rng.uniform(-math.pi, math.pi)), rate, cfg.pattern,
-                                          cfg.cruise_speed), rate)
+        heading0 = float(rng.uniform(-math.pi, math.pi))
+        path = _scripted_trajectory(cfg, start, heading0, rate) if cfg.script else \
+            _trajectory(rng, cfg, start, heading0, rate, cfg.pattern, cfg.cruise_speed)
+        target = MovingObject(length, width, texture, path, rate)
         distractors = []
         for k in range(cfg.distractors):
             # a look-alike that crosses the target's area: starts 40 m away, heads across it
@@ -237,14 +311,19 @@ class World:
             d_start = start + 40.0 * np.array([math.cos(offset), math.sin(offset)])
             heading = offset + math.pi + rng.uniform(-0.3, 0.3)
             d_tex = np.clip(texture.astype(np.int16) + rng.integers(-20, 20), 0, 255).astype(np.uint8)
-            distractors.append(MovingObject(length, width, d_tex,
-                                            _trajectory(rng, cfg, d_start, heading, rate, "straight",
-                                                        cfg.cruise_speed * 0.8), rate))
+            if k == 0 and cfg.distractor_cross_s is not None:
+                d_path = _crossing_trajectory(target, cfg.distractor_cross_s, cfg, rate, cfg.cruise_speed * 0.8)
+            else:
+                d_path = _trajectory(rng, cfg, d_start, heading, rate, "straight", cfg.cruise_speed * 0.8)
+            distractors.append(MovingObject(length, width, d_tex, d_path, rate))
         trees = [Tree(float(rng.uniform(-120, 120)), float(rng.uniform(-120, 120)), float(rng.uniform(4, 9)),
                       float(rng.uniform(1.5, 3.5)), tuple(int(v) for v in rng.uniform([20, 60, 20], [50, 110, 45])))
                  for _ in range(cfg.trees)]
         bridges = [Bridge(float(rng.uniform(30, 60)), 0.0, float(rng.uniform(0, math.pi)), 300.0, 8.0, 7.0)] \
             if cfg.bridge else []
+        if cfg.bridge and cfg.bridge_at_s is not None:  # across the target's path at that moment
+            n, e, heading = target.state(cfg.start_delay_s + cfg.bridge_at_s)[:3]
+            bridges = [Bridge(float(n), float(e), float(heading + math.pi / 2), 300.0, 6.0, 7.0)]
         return cls(cfg, ground, target, distractors, trees, bridges, float(rng.uniform(0, 2 * math.pi)))
 
     def brightness(self, t: float) -> float:

@@ -39,6 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", help="weights for the spiking tracker")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
     p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
+    p.add_argument("--scenario", choices=["random", "demo"], default="random",
+                   help="--sim world: random (seeded drive) or demo (scripted turns, stop-and-go, a crossing "
+                        "look-alike at 40 s, a bridge over the road at 75 s)")
     p.add_argument("--end", choices=["hold", "return", "land"], default="hold", help="how the mission ends")
     p.add_argument("--no-takeoff", action="store_true", help="the vehicle is already flying")
     p.add_argument("--height", type=float, default=15.0, help="follow height above home (m)")
@@ -153,14 +156,15 @@ def run(args: argparse.Namespace) -> int:
         if args.sim:
             from sim_bridge.bridge import SimCameraBridge
             from sim_bridge.camera import CameraConfig
-            from sim_bridge.world import World, WorldConfig
+            from sim_bridge.world import World, WorldConfig, demo_world
 
             sim_proc, api_url, cam_url = _start_simulator(args)
             cam_cfg = CameraConfig()
             boot = args.sim_boot_time if args.sim_boot_time is not None else (5.0 if args.autopilot == "px4" else 40.0)
             # the target waits where the camera will look after takeoff, until the vehicle is up
-            world_cfg = WorldConfig(seed=args.seed, start_ne=(args.distance, 0.0),
-                                    start_delay_s=boot + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
+            world_kw = dict(seed=args.seed, start_ne=(args.distance, 0.0),
+                            start_delay_s=boot + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
+            world_cfg = demo_world(**world_kw) if args.scenario == "demo" else WorldConfig(**world_kw)
             world = World.build(world_cfg)
             source = SimulatedCamera(SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed))
             camera = CameraModel(cam_cfg.width, cam_cfg.height, cam_cfg.hfov_deg, cam_cfg.mount_pitch_deg, cam_cfg.gimbal)
