@@ -9,9 +9,9 @@ import sys
 
 from tracker.errors import StatrackError
 
-from .commands import bench, demo, energy, eval as eval_command, fly, replay, sim, train
+from .commands import bench, demo, energy, eval as eval_command, export, fly, replay, sim, train
 
-SUBCOMMANDS = (fly, replay, sim, demo, train, eval_command, energy, bench)
+SUBCOMMANDS = (fly, replay, sim, demo, train, eval_command, energy, bench, export)
 
 
 def build_parser() -> argparse.ArgumentParser:

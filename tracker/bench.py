@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import os
 import platform
+import threading
 import time
 from dataclasses import dataclass
 
@@ -56,20 +57,76 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def _rss_mib() -> float:
+    try:
+        with open("/proc/self/statm", encoding="ascii") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
+class PeakRss:
+    """Highest resident set size of this process while the block runs, sampled every 2 ms.
+
+    Per-path figures come from one process, so they include what earlier paths left allocated;
+    `delta` (peak minus the RSS at entry) is the part this path added."""
+
+    def __init__(self) -> None:
+        self.start = self.peak = float("nan")
+        self._stop = threading.Event()
+
+    def __enter__(self) -> "PeakRss":
+        self.start = self.peak = _rss_mib()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self) -> None:
+        while not self._stop.wait(0.002):
+            self.peak = max(self.peak, _rss_mib())
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, _rss_mib())
+
+
 def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple,
                  warmup: int) -> tuple[dict[str, float], list[tuple[float, ...]]]:
-    """Timing figures of `update` after `warmup` frames, and every box it returned."""
-    tracker.init(frames[0], box)
+    """Timing figures of `update` after `warmup` frames (with peak memory), and every box returned."""
     times, boxes = [], []
-    for i, frame in enumerate(frames[1:]):
-        t0 = time.perf_counter()
-        result = tracker.update(frame)
-        if i >= warmup:
-            times.append((time.perf_counter() - t0) * 1e3)
-        boxes.append(result.box)
+    with PeakRss() as rss:
+        tracker.init(frames[0], box)
+        for i, frame in enumerate(frames[1:]):
+            t0 = time.perf_counter()
+            result = tracker.update(frame)
+            if i >= warmup:
+                times.append((time.perf_counter() - t0) * 1e3)
+            boxes.append(result.box)
     arr = np.asarray(times)
     return ({"fps": float(1e3 / np.median(arr)), "median_ms": float(np.median(arr)),
-             "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size)}, boxes)
+             "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size),
+             "peak_rss_mib": rss.peak, "rss_delta_mib": rss.peak - rss.start}, boxes)
+
+
+# mean IoU against the reference at or above this, and no frame below MIN_FRAME_IOU: "exact"
+EXACT_MEAN_IOU, EXACT_MIN_IOU = 0.99, 0.9
+
+
+def path_runtime(path: str) -> RuntimeConfig:
+    if path == "onnxruntime":
+        return RuntimeConfig(mode="integer", backend="onnxruntime")
+    return RuntimeConfig(mode="integer", path=path)
+
+
+def best_path(entry: dict) -> dict:
+    """The fastest path whose boxes stay exact to the reference (the reference itself counts)."""
+    best = {"path": "reference", "fps": entry["integer"]["fps"], "mean_iou_vs_reference": 1.0}
+    for path, figures in entry.get("paths", {}).items():
+        exact = figures["mean_iou_vs_reference"] >= EXACT_MEAN_IOU and figures["min_iou_vs_reference"] >= EXACT_MIN_IOU
+        if exact and figures["fps"] > best["fps"]:
+            best = {"path": path, "fps": figures["fps"], "mean_iou_vs_reference": figures["mean_iou_vs_reference"]}
+    return best
 
 
 def excite_batchnorm(model: nn.Module, seed: int = 1) -> nn.Module:
@@ -110,7 +167,7 @@ def mode_difference(model: STATrack, seed: int, samples: int = 2) -> tuple[float
 
 def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, ...] = ("integer", "spikes"),
                   checkpoint: str | None = None, progress: bool = True,
-                  fast_paths: tuple[str, ...] = ("fast-fp32", "fast-bf16")) -> dict:
+                  fast_paths: tuple[str, ...] = ("fast-fp32", "fast-bf16", "onnxruntime")) -> dict:
     """Per model: each inference mode on the reference path, then each fast path in integer
     mode with its speed ratio and box IoU against the reference integer run."""
     frames, box = moving_frames(settings, settings.frames + settings.warmup + 1)
@@ -146,7 +203,7 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
         if reference_boxes is not None and fast_paths:
             entry["paths"] = {}
             for path in fast_paths:
-                tracker = SpikingTracker(model, RuntimeConfig(mode="integer", path=path))
+                tracker = SpikingTracker(model, path_runtime(path))
                 figures, boxes = time_tracker(tracker, frames, box, settings.warmup)
                 ious = np.array([iou(a, b) for a, b in zip(boxes, reference_boxes)])
                 figures.update(speed_ratio_vs_reference=figures["fps"] / entry["integer"]["fps"],
@@ -155,8 +212,11 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
                 if progress:
                     print(f"  {name:12s} {path:10s} {figures['fps']:7.2f} FPS  p99 {figures['p99_ms']:8.1f} ms  "
                           f"x{figures['speed_ratio_vs_reference']:.2f}  IoU vs reference "
-                          f"{figures['mean_iou_vs_reference']:.3f} (min {figures['min_iou_vs_reference']:.3f})",
+                          f"{figures['mean_iou_vs_reference']:.3f} (min {figures['min_iou_vs_reference']:.3f})  "
+                          f"peak RSS {figures['peak_rss_mib']:.0f} MiB",
                           flush=True)
+        if "integer" in entry:
+            entry["best"] = best_path(entry)
         if "integer" in entry and "spikes" in entry:
             entry["spikes_over_integer_time"] = entry["integer"]["fps"] / entry["spikes"]["fps"]
         diff, rate = mode_difference(model, settings.seed)

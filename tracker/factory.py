@@ -1,5 +1,5 @@
-"""Build a `Tracker` from the words users type: a model name, a model-config YAML, a checkpoint
-file, or `opencv-<kind>`. Shared by the CLI, evaluation and the companion."""
+"""Build a `Tracker` from the words users type: `demo` (the shipped trained model), a model name
+(fresh weights), a model-config YAML, a checkpoint file, an exported .onnx file, or `opencv-<kind>`. Shared by the CLI, evaluation and the companion."""
 
 from __future__ import annotations
 
@@ -17,14 +17,36 @@ class TrackerSpecError(StatrackError, ValueError):
     """A tracker name that names nothing we can build."""
 
 
+DEMO = "demo"  # the shipped, trained statrack_demo checkpoint
+DEMO_CHECKPOINT = Path(__file__).resolve().parent / "weights" / "statrack_demo.pt"
+
+
+def default_checkpoint() -> Path | None:
+    """The demo model trained by this project (configs/train/demo.yaml), if this install ships it."""
+    return DEMO_CHECKPOINT if DEMO_CHECKPOINT.is_file() else None
+
+
 def create_tracker(spec: str, checkpoint: str | None = None, runtime: RuntimeConfig | None = None,
                    device: str = "cpu") -> Tracker:
     runtime = runtime or RuntimeConfig()
+    if spec == DEMO:
+        if checkpoint is None:
+            checkpoint = default_checkpoint()
+            if checkpoint is None:
+                raise TrackerSpecError(f"the shipped demo model is missing ({DEMO_CHECKPOINT}); train it with "
+                                       "`statrack train --config configs/train/demo.yaml` or pass --checkpoint")
+        return SpikingTracker.from_checkpoint(checkpoint, runtime, device)
     if spec.startswith("opencv-"):
         try:
             return OpenCVTracker(spec)
         except ValueError as exc:
             raise TrackerSpecError(str(exc)) from None
+    if not checkpoint and Path(spec).suffix == ".onnx":
+        from dataclasses import replace
+
+        from .onnx_backend import OnnxNetwork
+
+        return SpikingTracker(OnnxNetwork(spec), replace(runtime, backend="onnxruntime", path="reference"), device)
     if not checkpoint and Path(spec).suffix in {".yaml", ".yml"}:
         return SpikingTracker(build_model(load_model_config(spec)), runtime, device)
     path = checkpoint or (spec if Path(spec).suffix in {".pt", ".pth", ".ckpt"} or Path(spec).is_file() else None)

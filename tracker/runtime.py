@@ -31,6 +31,7 @@ IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 SpikeMode = Literal["integer", "spikes"]
 ComputePath = Literal["reference", "fast-fp32", "fast-bf16"]
+Backend = Literal["torch", "onnxruntime"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,8 @@ class RuntimeConfig:
     # reference: the model as trained. fast-fp32: BatchNorm folded, channels-last (tracker/fast.py).
     # fast-bf16: the same with bf16 compute (spike counts are exact in bf16; weights are rounded).
     path: ComputePath = "reference"
+    # torch, or onnxruntime on the ONNX export of the integer-mode network (tracker/onnx_backend.py)
+    backend: Backend = "torch"
 
     def __post_init__(self) -> None:
         if self.path not in ("reference", "fast-fp32", "fast-bf16"):
@@ -55,6 +58,11 @@ class RuntimeConfig:
             raise ValueError(f"update_interval must be >= 1, got {self.update_interval}")
         if self.mode not in ("integer", "spikes"):
             raise ValueError(f"mode must be 'integer' or 'spikes', got {self.mode!r}")
+        if self.backend not in ("torch", "onnxruntime"):
+            raise ValueError(f"backend must be torch or onnxruntime, got {self.backend!r}")
+        if self.backend == "onnxruntime" and (self.path != "reference" or self.mode != "integer"):
+            raise ValueError("the onnxruntime backend runs the exported integer-mode network: use path reference, "
+                             "mode integer (onnxruntime applies its own graph optimisations)")
 
 
 def hann2d(size: int) -> np.ndarray:
@@ -73,21 +81,26 @@ def to_tensor(crop_rgb: np.ndarray, device: torch.device) -> torch.Tensor:
 class SpikingTracker:
     """STATrack behind the `Tracker` protocol. The device is passed in, never assumed."""
 
-    def __init__(self, model: STATrack, config: RuntimeConfig | None = None,
+    def __init__(self, model, config: RuntimeConfig | None = None,
                  device: str | torch.device = "cpu", name: str | None = None) -> None:
+        """`model`: a STATrack, or an `OnnxNetwork` (onnxruntime backend)."""
         self.config = config or RuntimeConfig()
         self.device = torch.device(device)
         model = model.to(self.device).eval()
-        if self.config.path != "reference":
+        if self.config.backend == "onnxruntime" and isinstance(model, STATrack):
+            from .onnx_backend import onnx_network_for
+
+            model = onnx_network_for(model)
+        elif self.config.path != "reference":
             from .fast import prepare_fast
 
             model = prepare_fast(model)
         self.model = model
         self.model.set_spike_mode(self.config.mode == "spikes")
         self._autocast = self.config.path == "fast-bf16"
-        self.name = name or model.config.name
-        log.info("SpikingTracker %s: %s mode, %s path, device %s", self.name, self.config.mode, self.config.path,
-                 self.device)
+        self.name = name or getattr(model, "name", None) or model.config.name
+        log.info("SpikingTracker %s: %s mode, %s path, %s backend, device %s", self.name, self.config.mode,
+                 self.config.path, self.config.backend, self.device)
         feat = model.config.search_feat
         self._window = torch.from_numpy(hann2d(feat).astype(np.float32)).to(self.device).view(1, 1, feat, feat)
         self._box: np.ndarray | None = None
