@@ -21,7 +21,8 @@ $(STAMP): $(PY) pyproject.toml constraints.txt
 venv: $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/statrack fly --sim --tracker statrack_demo --seconds 60 --report runs/demo/report.json
+	$(VENV)/bin/statrack fly --sim --scenario demo --tracker demo --seconds 120 --report runs/demo/report.json \
+		--record runs/demo/flight.mcap --video runs/demo/overlay.mp4 --plot runs/demo/flight.png
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -62,7 +62,7 @@ class WorldConfig:
 # and a bridge (a short occlusion) over the road at 75 s.
 DEMO_SCRIPT = (("straight", 12.0, 5.0, 0.0), ("turn", 10.0, 5.0, 0.25), ("straight", 8.0, 6.0, 0.0),
                ("stop", 5.0, 0.0, 0.0), ("straight", 10.0, 6.0, 0.0), ("turn", 12.0, 5.0, -0.2),
-               ("straight", 10.0, 7.0, 0.0), ("stop", 4.0, 0.0, 0.0), ("straight", 8.0, 5.0, 0.0),
+               ("straight", 10.0, 7.0, 0.0), ("stop", 5.0, 0.0, 0.0), ("straight", 8.0, 5.0, 0.0),
                ("turn", 10.0, 4.0, 0.3), ("straight", 40.0, 5.0, 0.0))
 
 

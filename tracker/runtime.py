@@ -65,6 +65,27 @@ class RuntimeConfig:
                              "mode integer (onnxruntime applies its own graph optimisations)")
 
 
+def fastest_exact_runtime(**overrides) -> RuntimeConfig:
+    """The companion's default: the fastest path whose boxes match the fp32 reference
+    (`statrack bench tracker`'s `best`): onnxruntime where it is installed, else folded fp32.
+    bf16 is faster than fp32 torch but not exact (counts flip and cascade), so it is opt-in."""
+    try:
+        import onnxruntime  # noqa: F401
+
+        return RuntimeConfig(backend="onnxruntime", **overrides)
+    except ImportError:
+        return RuntimeConfig(path="fast-fp32", **overrides)
+
+
+def describe_runtime(config: RuntimeConfig) -> str:
+    """One line for start-up logs: which network, path and precision runs."""
+    if config.backend == "onnxruntime":
+        return f"{config.mode} mode on onnxruntime (ONNX export, fp32)"
+    precision = {"reference": "fp32 as trained", "fast-fp32": "fp32, BatchNorm folded, channels-last",
+                 "fast-bf16": "bf16 compute, BatchNorm folded, channels-last"}[config.path]
+    return f"{config.mode} mode on torch, {config.path} path ({precision})"
+
+
 def hann2d(size: int) -> np.ndarray:
     """OSTrack's centred Hann window: w[k] = 0.5 (1 - cos(2 pi k / (size + 1))), k = 1..size."""
     k = np.arange(1, size + 1, dtype=np.float64)

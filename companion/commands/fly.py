@@ -34,9 +34,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--source", help="with --connect: camera index, video file, RTSP/HTTP URL or image folder")
     p.add_argument("--box", help="initial target box x,y,w,h in the first frame (default in --sim: the "
                    "simulator's announced target)")
-    p.add_argument("--tracker", default="statrack_demo",
-                   help="statrack, statrack_s, statrack_demo, a checkpoint, opencv-mil, or truth (--sim only)")
+    p.add_argument("--tracker", default="demo",
+                   help="demo (the shipped trained model, default), a checkpoint or .onnx file, statrack / statrack_s "
+                        "/ statrack_demo (fresh weights), opencv-mil, or truth (--sim only)")
     p.add_argument("--checkpoint", help="weights for the spiking tracker")
+    p.add_argument("--path", choices=["auto", "reference", "fast-fp32", "fast-bf16", "onnxruntime"], default="auto",
+                   help="spiking tracker compute path; auto = the fastest exact one (onnxruntime if installed, "
+                        "else fast-fp32)")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
     p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
     p.add_argument("--scenario", choices=["random", "demo"], default="random",
@@ -90,15 +94,29 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
     return proc, client_urls[0], client_urls[1]
 
 
+def runtime_for(path: str):
+    from tracker.runtime import RuntimeConfig, fastest_exact_runtime
+
+    if path == "auto":
+        return fastest_exact_runtime()
+    if path == "onnxruntime":
+        return RuntimeConfig(backend="onnxruntime")
+    return RuntimeConfig(path=path)
+
+
 def _tracker(args: argparse.Namespace):
     from companion.mission import TruthTracker
     from tracker.factory import create_tracker
+    from tracker.runtime import SpikingTracker, describe_runtime
 
     if args.tracker == "truth":
         if not args.sim:
             raise CommandError("--tracker truth needs --sim (it uses the simulator's true box)")
         return TruthTracker()
-    return create_tracker(args.tracker, args.checkpoint)
+    tracker = create_tracker(args.tracker, args.checkpoint, runtime_for(args.path))
+    if isinstance(tracker, SpikingTracker):
+        log.info("spiking tracker %s: %s", tracker.name, describe_runtime(tracker.config))
+    return tracker
 
 
 def _recording_path(args: argparse.Namespace) -> Path | None:
@@ -111,6 +129,16 @@ def _recording_path(args: argparse.Namespace) -> Path | None:
     return Path("runs/fly") / (datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ") + ".mcap")
 
 
+def _checkpoint_used(args: argparse.Namespace) -> str | None:
+    from tracker.factory import DEMO, default_checkpoint
+
+    if args.checkpoint:
+        return str(Path(args.checkpoint).resolve())
+    if args.tracker == DEMO and default_checkpoint() is not None:
+        return str(default_checkpoint())
+    return None
+
+
 def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg) -> dict:
     runtime = getattr(tracker, "config", None)
     return {
@@ -119,7 +147,7 @@ def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg) -> di
                     "setpoint_hz": cfg.setpoint_hz, "seconds": cfg.seconds, "end_action": cfg.end_action},
         "camera": asdict(camera),
         "tracker": {"name": getattr(tracker, "name", args.tracker), "spec": args.tracker,
-                    "checkpoint": str(Path(args.checkpoint).resolve()) if args.checkpoint else None,
+                    "checkpoint": _checkpoint_used(args),
                     "runtime": asdict(runtime) if is_dataclass(runtime) else None},
         "autopilot": args.autopilot, "link": args.link, "simulated": bool(args.sim), "seed": args.seed,
         "world": asdict(world_cfg) if world_cfg is not None else None,
