@@ -114,8 +114,8 @@ EXACT_MEAN_IOU, EXACT_MIN_IOU = 0.99, 0.9
 
 
 def path_runtime(path: str) -> RuntimeConfig:
-    if path == "onnxruntime":
-        return RuntimeConfig(mode="integer", backend="onnxruntime")
+    if path in ("onnxruntime", "onnxruntime-int8"):
+        return RuntimeConfig(mode="integer", backend=path)
     return RuntimeConfig(mode="integer", path=path)
 
 
@@ -167,7 +167,7 @@ def mode_difference(model: STATrack, seed: int, samples: int = 2) -> tuple[float
 
 def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, ...] = ("integer", "spikes"),
                   checkpoint: str | None = None, progress: bool = True,
-                  fast_paths: tuple[str, ...] = ("fast-fp32", "fast-bf16", "onnxruntime")) -> dict:
+                  fast_paths: tuple[str, ...] = ("fast-fp32", "fast-bf16", "onnxruntime", "onnxruntime-int8")) -> dict:
     """Per model: each inference mode on the reference path, then each fast path in integer
     mode with its speed ratio and box IoU against the reference integer run."""
     frames, box = moving_frames(settings, settings.frames + settings.warmup + 1)

@@ -160,10 +160,44 @@ def weights_key(model: STATrack) -> str:
     return digest.hexdigest()[:32]
 
 
-def onnx_network_for(model: STATrack) -> OnnxNetwork:
+def quantize_int8(source: str | Path, target: str | Path) -> Path:
+    """onnxruntime dynamic quantisation: int8 weights (per channel), activations quantised to uint8
+    per tensor at run time. Spike counts k/T are not all on that grid, so this path is measured,
+    not assumed exact."""
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    quantize_dynamic(str(source), str(target), per_channel=True, weight_type=QuantType.QInt8)
+    proto = onnx_load(target)
+    src = onnx_load(source)
+    del proto.metadata_props[:]
+    proto.metadata_props.extend(src.metadata_props)
+    import onnx
+
+    onnx.save(proto, str(target))
+    return Path(target)
+
+
+def onnx_load(path: str | Path):
+    import onnx
+
+    return onnx.load(str(path))
+
+
+def onnx_network_for(model: STATrack, int8: bool = False) -> OnnxNetwork:
     """The onnxruntime network of `model` (the runtime's `backend: onnxruntime` with torch weights),
     exported once per set of weights into the user's cache; `statrack export` writes one explicitly."""
     path = cache_dir() / f"{model.config.name}-{weights_key(model)}.onnx"
+    if int8:
+        quantized = path.with_name(path.stem + "-int8.onnx")
+        if not quantized.is_file():
+            source = onnx_network_for(model).path
+            tmp = quantized.with_suffix(f".{os.getpid()}.tmp")
+            try:
+                quantize_int8(source, tmp)
+                os.replace(tmp, quantized)
+            finally:
+                tmp.unlink(missing_ok=True)
+        return OnnxNetwork(quantized)
     if not path.is_file():
         log.info("exporting %s to ONNX for onnxruntime (cached at %s)", model.config.name, path)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")

@@ -31,7 +31,7 @@ IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 SpikeMode = Literal["integer", "spikes"]
 ComputePath = Literal["reference", "fast-fp32", "fast-bf16"]
-Backend = Literal["torch", "onnxruntime"]
+Backend = Literal["torch", "onnxruntime", "onnxruntime-int8"]
 
 
 @dataclass(frozen=True)
@@ -58,9 +58,9 @@ class RuntimeConfig:
             raise ValueError(f"update_interval must be >= 1, got {self.update_interval}")
         if self.mode not in ("integer", "spikes"):
             raise ValueError(f"mode must be 'integer' or 'spikes', got {self.mode!r}")
-        if self.backend not in ("torch", "onnxruntime"):
-            raise ValueError(f"backend must be torch or onnxruntime, got {self.backend!r}")
-        if self.backend == "onnxruntime" and (self.path != "reference" or self.mode != "integer"):
+        if self.backend not in ("torch", "onnxruntime", "onnxruntime-int8"):
+            raise ValueError(f"backend must be torch, onnxruntime or onnxruntime-int8, got {self.backend!r}")
+        if self.backend != "torch" and (self.path != "reference" or self.mode != "integer"):
             raise ValueError("the onnxruntime backend runs the exported integer-mode network: use path reference, "
                              "mode integer (onnxruntime applies its own graph optimisations)")
 
@@ -79,8 +79,9 @@ def fastest_exact_runtime(**overrides) -> RuntimeConfig:
 
 def describe_runtime(config: RuntimeConfig) -> str:
     """One line for start-up logs: which network, path and precision runs."""
-    if config.backend == "onnxruntime":
-        return f"{config.mode} mode on onnxruntime (ONNX export, fp32)"
+    if config.backend != "torch":
+        precision = "int8 weights, dynamic uint8 activations" if config.backend.endswith("int8") else "fp32"
+        return f"{config.mode} mode on onnxruntime (ONNX export, {precision})"
     precision = {"reference": "fp32 as trained", "fast-fp32": "fp32, BatchNorm folded, channels-last",
                  "fast-bf16": "bf16 compute, BatchNorm folded, channels-last"}[config.path]
     return f"{config.mode} mode on torch, {config.path} path ({precision})"
@@ -108,10 +109,10 @@ class SpikingTracker:
         self.config = config or RuntimeConfig()
         self.device = torch.device(device)
         model = model.to(self.device).eval()
-        if self.config.backend == "onnxruntime" and isinstance(model, STATrack):
+        if self.config.backend != "torch" and isinstance(model, STATrack):
             from .onnx_backend import onnx_network_for
 
-            model = onnx_network_for(model)
+            model = onnx_network_for(model, int8=self.config.backend == "onnxruntime-int8")
         elif self.config.path != "reference":
             from .fast import prepare_fast
 

@@ -20,7 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracker", default="recorded",
                    help="recorded | truth | same | statrack_demo | a checkpoint | opencv-mil ... (default recorded)")
     p.add_argument("--checkpoint", help="weights for a spiking tracker")
-    p.add_argument("--path", choices=["reference", "fast-fp32", "fast-bf16"],
+    p.add_argument("--path", choices=["reference", "fast-fp32", "fast-bf16", "onnxruntime"],
                    help="compute path of a rerun spiking tracker (default: the flight's)")
     p.add_argument("--video", help="write the overlay video here (.mp4)")
     p.add_argument("--plot", help="write the flight plot here (.png)")
@@ -47,12 +47,14 @@ def _tracker(args: argparse.Namespace, recording):
         if not spec or spec == "truth":
             raise CommandError(f"the flight's tracker ({spec}) cannot be rerun; use --tracker recorded or truth")
     runtime = dict(flown.get("runtime") or {})
-    if args.path:
-        runtime["path"] = args.path
+    if args.path == "onnxruntime":
+        runtime.update(backend="onnxruntime", path="reference")
+    elif args.path:
+        runtime.update(backend="torch", path=args.path)
     try:
         config = RuntimeConfig(**runtime)
-    except (TypeError, ValueError):
-        config = RuntimeConfig(path=args.path) if args.path else RuntimeConfig()
+    except (TypeError, ValueError):  # a recording from another version: the flight's settings do not apply
+        config = RuntimeConfig()
     return create_tracker(spec, checkpoint, config)
 
 
