@@ -135,10 +135,10 @@ class Mission:
                 self.recorder.safety_event(e.t, e.kind, e.detail)
         self._events_recorded = len(events)
 
-    def _record_frame(self, frame: Frame) -> None:
+    def _record_frame(self, frame: Frame, force: bool = False) -> None:
         if self.recorder is None:
             return
-        self.recorder.frame(frame.index, frame.capture_time, frame.image)
+        self.recorder.frame(frame.index, frame.capture_time, frame.image, force=force)
         if frame.truth is not None:
             self.recorder.truth(frame.index, frame.capture_time, frame.truth)
 
@@ -164,6 +164,13 @@ class Mission:
         except LinkError as exc:
             self.event("link_error", str(exc))
             self.end_state = f"failed in {self.phase}: {exc}"
+        except Exception as exc:  # a bug or bad input must not leave the vehicle in the follow mode
+            log.exception("mission failed in %s", self.phase)
+            self.event("internal_error", f"{type(exc).__name__}: {exc}")
+            self.stop.set()
+            if self.phase in ("follow", "acquire", "takeoff"):
+                self._finish(HOLD, "internal error")
+            self.end_state = f"failed in {self.phase}: {type(exc).__name__}: {exc}"
         finally:
             self.stop.set()
         return self.report()
@@ -180,7 +187,7 @@ class Mission:
             box = requested or self.cfg.initial_box or (frame.truth.box if frame.truth is not None else None)
             if box is None:
                 continue
-            self._record_frame(frame)
+            self._record_frame(frame, force=True)  # a replay must be able to initialise its tracker here
             self.tracker.init(frame.image, box)
             self._initialise(frame, box, origin, retarget=False)
             log.info("target acquired at %s", [round(v, 1) for v in box])
@@ -214,7 +221,9 @@ class Mission:
                 self._process(frame)
         finally:
             self.stop.set()
-            streamer.join(timeout=2.0)
+            # wait for a link command the setpoint thread may be in (a mode change takes seconds), so
+            # the end action below is the last command the vehicle gets
+            streamer.join(timeout=30.0)
         if self.end_state == "not started":
             self._finish(self.cfg.end_action, "mission time elapsed")
 
@@ -227,7 +236,7 @@ class Mission:
             return True
         box = self.gcs.take_requested_box()
         if box is not None:
-            self._record_frame(frame)
+            self._record_frame(frame, force=True)
             self.tracker.init(frame.image, box)
             self._initialise(frame, box, "ground station", retarget=True)
             self.event("retarget", f"ground station selected {[round(v) for v in box]}")
@@ -308,7 +317,15 @@ class Mission:
             if next_tick < now:  # after a stall: no catch-up burst
                 next_tick = now + period
             dt, last = now - last, now
-            self._tick(now, dt)
+            try:
+                self._tick(now, dt)
+            except Exception as exc:  # stop streaming and let the mission end (Hold), never crash silently
+                log.exception("setpoint tick failed")
+                self.event("internal_error", f"setpoint tick: {type(exc).__name__}: {exc}")
+                self.end_state = f"failed in follow: {type(exc).__name__}: {exc}"
+                self.stop.set()
+                self._finish(HOLD, "internal error in the setpoint loop")
+                return
 
     def _tick(self, now: float, dt: float) -> None:
         state = self.link.snapshot()

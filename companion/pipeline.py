@@ -137,6 +137,10 @@ class FollowPipeline:
                 setpoint = None
         out, action = self.governor.decide(SafetyInputs(x.now, setpoint, self.pipeline_time, self.target_time,
                                                         position, x.follow_mode_active, x.last_heartbeat))
+        if setpoint is not None and out != setpoint:
+            # The governor overrode the controller (zero, clamp, nothing sent): its rate limiter must
+            # start from what the vehicle was told, or the first setpoint after a resume jumps.
+            self.controller.activate([out.north, out.east, out.down] if out is not None else [0.0, 0.0, 0.0])
         return TickOutcome(out, action, self._command(action), estimate)  # type: ignore[arg-type]
 
     def _command(self, action: str) -> str | None:

@@ -177,14 +177,15 @@ class Recorder:
             raise RecordingError(f"unknown recording topic {topic}")
         self._put(("json", topic, t, _plain(payload)))
 
-    def frame(self, index: int, t: float, image_rgb: np.ndarray) -> None:
+    def frame(self, index: int, t: float, image_rgb: np.ndarray, force: bool = False) -> None:
+        """`force`: store it whatever the rate limit and backlog (frames a tracker was initialised on)."""
         if self.cfg.image_format == "none":
             return
         with self._lock:
-            if self.cfg.image_fps is not None and self._last_image_t is not None \
+            if not force and self.cfg.image_fps is not None and self._last_image_t is not None \
                     and t - self._last_image_t < 1.0 / self.cfg.image_fps - 1e-6:
                 return
-            if self._pending_images >= self.cfg.max_pending_images:
+            if not force and self._pending_images >= self.cfg.max_pending_images:
                 self.images_dropped += 1
                 return
             self._pending_images += 1
@@ -247,8 +248,14 @@ class Recorder:
             with self._lock:
                 self._pending_images -= 1
             fmt = self.cfg.image_format
-            data = CompressedImage(timestamp=_stamp(ns), frame_id=f"camera:{index}",
-                                   data=encode_image(image, fmt, self.cfg.jpeg_quality), format=fmt).SerializeToString()
+            try:
+                encoded = encode_image(image, fmt, self.cfg.jpeg_quality)
+            except (RecordingError, cv2.error) as exc:  # one bad frame: drop it, keep recording
+                self.images_dropped += 1
+                log.warning("frame %d not recorded: %s", index, exc)
+                return
+            data = CompressedImage(timestamp=_stamp(ns), frame_id=f"camera:{index}", data=encoded,
+                                   format=fmt).SerializeToString()
             self.images_written += 1
         elif kind == "annotations":
             points = [PointsAnnotation(timestamp=_stamp(ns), type=PointsAnnotation.Type.LINE_LOOP,
@@ -273,6 +280,8 @@ class Recorder:
         self._queue.put(("stop", "", 0.0, None))
         self._closed = True
         self._thread.join(timeout=60.0)
+        if self._thread.is_alive():  # the disk is stuck: leave the file as its last complete chunk
+            self._error = self._error or "the writer thread did not finish within 60 s"
         try:
             if self._error is None:
                 self._writer.finish()

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import zstandard
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from google.protobuf.message import DecodeError
@@ -98,6 +99,9 @@ def read_recording(path: str | Path) -> Recording:
             for record in reader.records:
                 if isinstance(record, Header):
                     profile = record.profile
+                    if profile != rec.PROFILE:
+                        raise RecordingError(f"{path} is an MCAP file but not a statrack recording "
+                                             f"(profile {profile!r})")
                 elif isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
@@ -133,20 +137,24 @@ def read_recording(path: str | Path) -> Recording:
                     break
         except RecordingError:
             raise
-        except (McapError, ValueError, struct.error, EOFError, OSError) as exc:
-            truncated = _describe(exc)
-        except Exception as exc:  # the mcap reader has no single error type for a damaged record
-            truncated = _describe(exc)
+        except (McapError, ValueError, struct.error, EOFError, OSError, RuntimeError, zstandard.ZstdError) as exc:
+            truncated = _describe(exc)  # a cut or damaged record; lz4 raises RuntimeError, zstd ZstdError
+        except (KeyError, IndexError, TypeError) as exc:  # a record that parsed but holds garbage
+            truncated = f"damaged record ({_describe(exc)})"
         out.bytes_read = f.tell()
-    if profile is not None and profile != rec.PROFILE:
-        raise RecordingError(f"{path} is an MCAP file but not a statrack recording (profile {profile!r})")
     if config is None:
         if truncated:
             raise RecordingError(f"{path} is damaged before its first complete chunk ({truncated}): nothing to replay")
         raise RecordingError(f"{path} is an MCAP file but not a statrack recording (no {rec.CONFIG} message)")
-    if config.get("format_version", 0) > rec.FORMAT_VERSION:
-        raise RecordingError(f"{path} was written by a newer statrack (format {config['format_version']}, "
+    version = config.get("format_version")
+    if not isinstance(version, int) or not isinstance(config.get("wall_time_ns"), int) \
+            or not isinstance(config.get("monotonic"), (int, float)):
+        raise RecordingError(f"{path}: the run config lacks format_version, wall_time_ns or monotonic")
+    if version > rec.FORMAT_VERSION:
+        raise RecordingError(f"{path} was written by a newer statrack (format {version}, "
                              f"this one reads {rec.FORMAT_VERSION})")
+    if any(not isinstance(e.get("seq"), int) for e in events):
+        raise RecordingError(f"{path}: a pipeline event has no integer seq")
     out.truncated = truncated
     if truncated:
         log.warning("%s: read up to the last complete chunk (%s)", path, truncated)

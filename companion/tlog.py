@@ -9,6 +9,8 @@ and to the flight recording when there is one.
 
 from __future__ import annotations
 
+import logging
+import queue
 import struct
 import threading
 import time
@@ -20,6 +22,8 @@ from pymavlink import mavutil
 
 from .recording import RecordingError
 
+log = logging.getLogger(__name__)
+
 
 def _msgid(frame: bytes) -> int:
     if len(frame) >= 10 and frame[0] == 0xFD:  # MAVLink 2: 24-bit id at bytes 7..9
@@ -30,12 +34,15 @@ def _msgid(frame: bytes) -> int:
 
 
 class MavlinkTap:
-    """Attach to a pymavlink connection: every message in and out goes to a .tlog and/or a recorder."""
+    """Every message in and out of a pymavlink link, to a .tlog and/or a flight recording.
+
+    Called from the link's receive thread and from every thread that sends (the setpoint loop
+    included), so it only enqueues: a writer thread does the file I/O, and nothing here raises
+    into the link (a full disk stops the .tlog, with one error in the log, not the link)."""
 
     def __init__(self, tlog_path: str | Path | None = None, recorder: Any = None) -> None:
         self.tlog_path = Path(tlog_path) if tlog_path else None
         self.recorder = recorder
-        self._lock = threading.Lock()
         self._file = None
         if self.tlog_path is not None:
             try:
@@ -44,29 +51,52 @@ class MavlinkTap:
             except OSError as exc:
                 raise RecordingError(f"cannot create telemetry log {self.tlog_path}: {exc}") from None
         self.messages_in = self.messages_out = 0
+        self.error: str | None = None
+        self._queue: queue.Queue = queue.Queue()
+        self._thread = threading.Thread(target=self._write_loop, name="tlog", daemon=True)
+        self._thread.start()
 
     def received(self, mavmsg: Any) -> None:
-        self._log("in", int(getattr(mavmsg, "_timestamp", time.time()) * 1e6) & ~3, bytes(mavmsg.get_msgbuf()))
+        self._log("in", int(getattr(mavmsg, "_timestamp", time.time()) * 1e6) & ~3, mavmsg)
 
     def sent(self, mavmsg: Any, *args: Any, **kwargs: Any) -> None:
-        self._log("out", int(time.time() * 1e6) & ~3, bytes(mavmsg.get_msgbuf()))
+        self._log("out", int(time.time() * 1e6) & ~3, mavmsg)
 
-    def _log(self, direction: str, usec: int, frame: bytes) -> None:
-        with self._lock:
-            if direction == "in":
-                self.messages_in += 1
-            else:
-                self.messages_out += 1
-            if self._file is not None:
-                self._file.write(struct.pack(">Q", usec) + frame)
-        if self.recorder is not None:
-            self.recorder.mavlink(direction, usec * 1e-6, frame, str(_msgid(frame)))
+    def _log(self, direction: str, usec: int, mavmsg: Any) -> None:
+        try:
+            frame = bytes(mavmsg.get_msgbuf())
+        except Exception:  # a message pymavlink could not pack: nothing to log
+            return
+        if direction == "in":
+            self.messages_in += 1
+        else:
+            self.messages_out += 1
+        self._queue.put((direction, usec, frame))
+
+    def _write_loop(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                break
+            direction, usec, frame = item
+            if self._file is not None and self.error is None:
+                try:
+                    self._file.write(struct.pack(">Q", usec) + frame)
+                except OSError as exc:
+                    self.error = str(exc)
+                    log.error("telemetry log %s stopped: %s", self.tlog_path, exc)
+            if self.recorder is not None:
+                self.recorder.mavlink(direction, usec * 1e-6, frame, str(_msgid(frame)))
 
     def close(self) -> None:
-        with self._lock:
-            if self._file is not None:
+        self._queue.put(None)
+        self._thread.join(timeout=10.0)
+        if self._file is not None:
+            try:
                 self._file.close()
-                self._file = None
+            except OSError:
+                pass
+            self._file = None
 
 
 def read_tlog(path: str | Path) -> dict[str, np.ndarray]:
@@ -75,7 +105,7 @@ def read_tlog(path: str | Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise RecordingError(f"telemetry log not found: {path}")
     try:
-        log = mavutil.mavlink_connection(str(path), notimestamps=False, robust_parsing=True)
+        mlog = mavutil.mavlink_connection(str(path), notimestamps=False, robust_parsing=True)
     except Exception as exc:
         raise RecordingError(f"cannot open {path} as a MAVLink telemetry log: {exc}") from None
     rows: dict[str, list] = {"t": [], "alt": [], "speed": [], "north": [], "east": []}
@@ -83,7 +113,7 @@ def read_tlog(path: str | Path) -> dict[str, np.ndarray]:
     messages = 0
     try:
         while True:
-            msg = log.recv_match(blocking=False)
+            msg = mlog.recv_match(blocking=False)
             if msg is None:
                 break
             kind = msg.get_type()
@@ -103,7 +133,7 @@ def read_tlog(path: str | Path) -> dict[str, np.ndarray]:
         if messages == 0:
             raise RecordingError(f"{path} is not a MAVLink telemetry log: {exc}") from None
     finally:
-        log.close()
+        mlog.close()
     if messages == 0:
         raise RecordingError(f"{path} holds no MAVLink messages: not a telemetry log")
     out = {k: np.asarray(v, dtype=float) for k, v in rows.items()}

@@ -85,3 +85,12 @@ def test_export_cli(tmp_path, capsys):
     out = tmp_path / "m.onnx"
     assert main(["export", "--model", "statrack_tiny", "--onnx", str(out)]) == 0
     assert "max |diff|" in capsys.readouterr().out and out.stat().st_size > 100_000
+
+
+def test_companion_default_is_the_fastest_exact_path():
+    from tracker.runtime import describe_runtime, fastest_exact_runtime
+
+    default = fastest_exact_runtime()
+    assert default.backend == "onnxruntime" and default.mode == "integer"  # onnxruntime is installed here
+    assert "onnxruntime" in describe_runtime(default) and "fp32" in describe_runtime(default)
+    assert "bf16" in describe_runtime(RuntimeConfig(path="fast-bf16"))

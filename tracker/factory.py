@@ -46,7 +46,11 @@ def create_tracker(spec: str, checkpoint: str | None = None, runtime: RuntimeCon
 
         from .onnx_backend import OnnxNetwork
 
-        return SpikingTracker(OnnxNetwork(spec), replace(runtime, backend="onnxruntime", path="reference"), device)
+        try:
+            onnx_runtime = replace(runtime, backend="onnxruntime", path="reference")
+        except ValueError as exc:
+            raise TrackerSpecError(f"{spec}: {exc}") from None
+        return SpikingTracker(OnnxNetwork(spec), onnx_runtime, device)
     if not checkpoint and Path(spec).suffix in {".yaml", ".yml"}:
         return SpikingTracker(build_model(load_model_config(spec)), runtime, device)
     path = checkpoint or (spec if Path(spec).suffix in {".pt", ".pth", ".ckpt"} or Path(spec).is_file() else None)

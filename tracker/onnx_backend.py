@@ -33,6 +33,7 @@ log = logging.getLogger(__name__)
 INPUTS = ("template1", "template2", "search")
 OUTPUTS = ("score", "size", "offset")
 OPSET = 17
+EXPORT_RECIPE = 1  # bump when the export (wrapper, options) changes: cached exports are then rebuilt
 
 
 class OnnxError(StatrackError, RuntimeError):
@@ -109,8 +110,10 @@ class OnnxNetwork:
             raise OnnxError(f"ONNX model not found: {self.path}")
         options = ort.SessionOptions()
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        if threads:
-            options.intra_op_num_threads = threads
+        # as many threads as torch uses, and no spin-waiting between runs: on a companion computer
+        # the setpoint loop and the link threads need the cores between frames
+        options.intra_op_num_threads = threads or torch.get_num_threads()
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
         except Exception as exc:
@@ -156,7 +159,10 @@ def weights_key(model: STATrack) -> str:
     for name, tensor in sorted(model.state_dict().items()):
         digest.update(name.encode())
         digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    digest.update(torch.__version__.encode())
+    import onnx
+
+    # and what shapes the graph: exporter, opset, onnx version, this module's export recipe
+    digest.update(f"{torch.__version__}|{OPSET}|{onnx.__version__}|{EXPORT_RECIPE}".encode())
     return digest.hexdigest()[:32]
 
 
@@ -166,7 +172,10 @@ def quantize_int8(source: str | Path, target: str | Path) -> Path:
     not assumed exact."""
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
-    quantize_dynamic(str(source), str(target), per_channel=True, weight_type=QuantType.QInt8)
+    try:
+        quantize_dynamic(str(source), str(target), per_channel=True, weight_type=QuantType.QInt8)
+    except Exception as exc:  # the quantiser raises many types
+        raise OnnxError(f"int8 quantisation of {source} failed: {type(exc).__name__}: {exc}") from None
     proto = onnx_load(target)
     src = onnx_load(source)
     del proto.metadata_props[:]

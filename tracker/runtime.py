@@ -108,6 +108,8 @@ class SpikingTracker:
         """`model`: a STATrack, or an `OnnxNetwork` (onnxruntime backend)."""
         self.config = config or RuntimeConfig()
         self.device = torch.device(device)
+        if self.config.backend != "torch" and self.device.type != "cpu":
+            raise ValueError(f"the {self.config.backend} backend runs on the CPU; got device {self.device}")
         model = model.to(self.device).eval()
         if self.config.backend != "torch" and isinstance(model, STATrack):
             from .onnx_backend import onnx_network_for

@@ -237,19 +237,23 @@ def run(args: argparse.Namespace) -> int:
     if recording_stats is not None:
         report["recording"] = recording_stats
         outputs["recording"] = recording_stats["path"]
-        if args.video or args.plot:
-            from companion.commands.replay import write_outputs
-            from companion.recording_reader import read_recording
-            from companion.replay import replay
-
-            recording = read_recording(record_path)
-            outputs.update(write_outputs(recording, replay(recording, "recorded", progress=False), args.video,
-                                         args.plot, args.tlog, progress=False))
     if args.tlog:
         outputs["tlog"] = args.tlog
     out = Path(args.report)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
+    out.write_text(json.dumps(report, indent=2) + "\n")  # first: a failed video or plot must not lose it
+    if recording_stats is not None and (args.video or args.plot):
+        from companion.commands.replay import write_outputs
+        from companion.recording_reader import read_recording
+        from companion.replay import replay
+        from tracker.errors import StatrackError
+
+        try:
+            recording = read_recording(record_path)
+            outputs.update(write_outputs(recording, replay(recording, "recorded", progress=False), args.video,
+                                         args.plot, args.tlog, progress=False))
+        except StatrackError as exc:
+            log.warning("no video/plot for this run: %s", exc)
     d, h = report["distance_error_m"], report["height_error_m"]
     print(f"end state: {report['end_state']}; frames {report['frames']}, target in view "
           f"{_pct(report['in_view_fraction'])}, tracker IoU {_num(report['tracker_iou_mean'])}")

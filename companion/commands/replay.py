@@ -53,8 +53,8 @@ def _tracker(args: argparse.Namespace, recording):
         runtime.update(backend="torch", path=args.path)
     try:
         config = RuntimeConfig(**runtime)
-    except (TypeError, ValueError):  # a recording from another version: the flight's settings do not apply
-        config = RuntimeConfig()
+    except (TypeError, ValueError) as exc:
+        raise CommandError(f"the flight's tracker settings {runtime} do not apply here ({exc}); choose --path") from None
     return create_tracker(spec, checkpoint, config)
 
 
