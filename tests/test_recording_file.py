@@ -103,15 +103,18 @@ def test_a_killed_run_leaves_a_readable_file(tmp_path):
     assert len(seqs) > 50 and seqs == list(range(len(seqs)))  # a gap-free prefix
 
 
-def test_truncated_file_reads_up_to_its_last_complete_chunk(tmp_path):
-    path = tmp_path / "full.mcap"
-    rec = Recorder(path, RUN, RecordingConfig(chunk_bytes=4096, image_format="png"))
+def _many_chunks(path, chunk_bytes: int, count: int) -> bytes:
+    rec = Recorder(path, RUN, RecordingConfig(chunk_bytes=chunk_bytes, image_format="png"))
     t0 = time.monotonic()
-    for k in range(60):
+    for k in range(count):
         rec.frame(k, t0 + 0.05 * k, _image(k))
         rec.event("/companion/tick", t0 + 0.05 * k, {"seq": k})
     rec.close()
-    data = path.read_bytes()
+    return path.read_bytes()
+
+
+def test_truncated_file_reads_up_to_its_last_complete_chunk(tmp_path):
+    data = _many_chunks(tmp_path / "full.mcap", 4096, 60)
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
     back = read_recording(cut)
@@ -121,14 +124,7 @@ def test_truncated_file_reads_up_to_its_last_complete_chunk(tmp_path):
 
 
 def test_corrupt_chunk_stops_reading_there(tmp_path):
-    path = tmp_path / "full.mcap"
-    rec = Recorder(path, RUN, RecordingConfig(chunk_bytes=2048, image_format="png"))
-    t0 = time.monotonic()
-    for k in range(40):
-        rec.frame(k, t0 + 0.05 * k, _image(k))
-        rec.event("/companion/tick", t0 + 0.05 * k, {"seq": k})
-    rec.close()
-    data = bytearray(path.read_bytes())
+    data = bytearray(_many_chunks(tmp_path / "full.mcap", 2048, 40))
     middle = len(data) // 2
     data[middle:middle + 64] = bytes(64)  # damage a chunk in the middle
     bad = tmp_path / "bad.mcap"
