@@ -66,15 +66,14 @@ class RuntimeConfig:
 
 
 def fastest_exact_runtime(**overrides) -> RuntimeConfig:
-    """The companion's default: the fastest path whose boxes match the fp32 reference
-    (`statrack bench tracker`'s `best`): onnxruntime where it is installed, else folded fp32.
-    bf16 is faster than fp32 torch but not exact (counts flip and cascade), so it is opt-in."""
-    try:
-        import onnxruntime  # noqa: F401
+    """The companion's default: the fastest path whose boxes match the fp32 reference.
 
-        return RuntimeConfig(backend="onnxruntime", **overrides)
-    except ImportError:
-        return RuntimeConfig(path="fast-fp32", **overrides)
+    Measured (`statrack bench tracker --checkpoint tracker/weights/statrack_demo.pt --frames 300`):
+    with the trained demo weights every fast path drifts from the reference over 300 frames
+    (mean IoU 0.84: onnxruntime fp32, folded fp32 and bf16 alike), because a spike count that
+    flips at a rounding boundary changes the track. So the exact path is the reference one; the
+    onnxruntime path (x1.5 here) is an explicit choice (`--path onnxruntime`)."""
+    return RuntimeConfig(**overrides)
 
 
 def describe_runtime(config: RuntimeConfig) -> str:

@@ -107,6 +107,7 @@ class Trainer:
         self.total_steps = min(total, o.max_steps) if o.max_steps else total
         self.drop_step = o.lr_drop_epoch * self.steps_per_epoch
         self.step = 0
+        self.commit = git_commit()  # the code that trains, not whatever is checked out when it ends
         self.output = Path(cfg.output_dir)
         on_cpu = self.device.type == "cpu"
         self.use_amp = (o.amp and self.device.type == "cuda") or (o.cpu_bf16 and on_cpu)
@@ -153,7 +154,7 @@ class Trainer:
     def _metadata(self) -> dict[str, Any]:
         return {"name": self.model_config.name, "train_config": self.cfg.to_dict(), "seed": self.cfg.seed,
                 "steps": self.step, "data": [f"{d.kind}:{d.root or d.count}x{d.weight}" for d in self.cfg.data.datasets],
-                "commit": git_commit(), "world_size": self.dist.world_size}
+                "commit": self.commit, "world_size": self.dist.world_size}
 
     def save(self, path: Path) -> Path:
         extra = {"step": self.step, "optimizer": self.optimizer.state_dict(), "adw": self.mi_weight.state_dict(),

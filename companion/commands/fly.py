@@ -39,8 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "/ statrack_demo (fresh weights), opencv-mil, or truth (--sim only)")
     p.add_argument("--checkpoint", help="weights for the spiking tracker")
     p.add_argument("--path", choices=["auto", "reference", "fast-fp32", "fast-bf16", "onnxruntime"], default="auto",
-                   help="spiking tracker compute path; auto = the fastest exact one (onnxruntime if installed, "
-                        "else fast-fp32)")
+                   help="spiking tracker compute path; auto = the fastest one that stays exact to the fp32 "
+                        "reference on trained weights (measured: the reference itself; onnxruntime is 1.5x faster "
+                        "but drifts)")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
     p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
     p.add_argument("--scenario", choices=["random", "demo"], default="random",
