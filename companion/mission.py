@@ -291,17 +291,16 @@ class Mission:
         outcome = self.pipeline.measure(frame.capture_time, box if valid else None, float(score), pose)
         if outcome.ground_accepted:
             self._last_measured_capture = frame.capture_time
+        if self.recorder is None:  # the payload below is only for the recording
+            return
+        bf = self.pipeline.box_filter
+        filter_box = list(bf.box_at(frame.capture_time)) if bf.last_update is not None else None
         self._record(MEASUREMENT, frame.capture_time, {
             "frame_index": frame.index, "capture_time": frame.capture_time, "box": list(box) if box else None,
             "score": float(score), "valid": bool(valid), "initial": initial, "pose": pose.to_dict(),
-            "accepted": outcome.accepted, "ground_point": outcome.ground_point,
-            "filter_box": list(self.pipeline.box_filter.box_at(frame.capture_time))
-            if self.pipeline.box_filter.last_update is not None else None})
-        if self.recorder is not None:
-            truth_box = frame.truth.box if frame.truth is not None else None
-            self.recorder.annotations(frame.capture_time, box if valid else None,
-                                      self.pipeline.box_filter.box_at(frame.capture_time)
-                                      if self.pipeline.box_filter.last_update is not None else None, truth_box)
+            "accepted": outcome.accepted, "ground_point": outcome.ground_point, "filter_box": filter_box})
+        self.recorder.annotations(frame.capture_time, box if valid else None, filter_box,
+                                  frame.truth.box if frame.truth is not None else None)
 
     # -- setpoints ---------------------------------------------------------------------------
     def _setpoint_loop(self) -> None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,7 @@ from tracker.base import iou
 from .control import FollowConfig
 from .filter import FilterConfig
 from .geometry import CameraModel
+from .mission import TruthTracker
 from .pipeline import FollowPipeline, Pose, TickInputs, setpoint_to_list
 from .recording import RecordingError
 from .recording_reader import Recording
@@ -99,6 +101,7 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
     ious: list[float] = []
     recorded_ious: list[float] = []
     tracker_ready = False
+    truth_tracker = TruthTracker()
     for ev in tqdm(recording.events, desc="replay", unit="event", disable=not progress, dynamic_ncols=True):
         topic = ev["topic"]
         if topic == "/companion/init":
@@ -120,9 +123,10 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
             recorded_box = tuple(ev["box"]) if ev["box"] is not None else None
             raw, score, valid = recorded_box, float(ev["score"]), bool(ev["valid"])
             if not ev["initial"]:
-                if mode == TRUTH:
-                    ok = truth_box is not None and truth is not None and truth["visibility"] >= 0.3
-                    raw, score, valid = (truth_box, 1.0, True) if ok else (None, 0.0, False)
+                if mode == TRUTH:  # the same rule as the flight's --tracker truth
+                    raw, score = truth_tracker.update_from_truth(
+                        None if truth is None else SimpleNamespace(box=truth_box, visibility=truth["visibility"]))
+                    valid = raw is not None
                 elif mode == "rerun":
                     image = recording.image(index)
                     if image is None or not tracker_ready:

@@ -25,14 +25,6 @@ from .recording import RecordingError
 log = logging.getLogger(__name__)
 
 
-def _msgid(frame: bytes) -> int:
-    if len(frame) >= 10 and frame[0] == 0xFD:  # MAVLink 2: 24-bit id at bytes 7..9
-        return frame[7] | frame[8] << 8 | frame[9] << 16
-    if len(frame) >= 6 and frame[0] == 0xFE:
-        return frame[5]
-    return -1
-
-
 class MavlinkTap:
     """Every message in and out of a pymavlink link, to a .tlog and/or a flight recording.
 
@@ -64,21 +56,21 @@ class MavlinkTap:
 
     def _log(self, direction: str, usec: int, mavmsg: Any) -> None:
         try:
-            frame = bytes(mavmsg.get_msgbuf())
+            frame, msgid = bytes(mavmsg.get_msgbuf()), mavmsg.get_msgId()
         except Exception:  # a message pymavlink could not pack: nothing to log
             return
         if direction == "in":
             self.messages_in += 1
         else:
             self.messages_out += 1
-        self._queue.put((direction, usec, frame))
+        self._queue.put((direction, usec, frame, msgid))
 
     def _write_loop(self) -> None:
         while True:
             item = self._queue.get()
             if item is None:
                 break
-            direction, usec, frame = item
+            direction, usec, frame, msgid = item
             if self._file is not None and self.error is None:
                 try:
                     self._file.write(struct.pack(">Q", usec) + frame)
@@ -86,7 +78,7 @@ class MavlinkTap:
                     self.error = str(exc)
                     log.error("telemetry log %s stopped: %s", self.tlog_path, exc)
             if self.recorder is not None:
-                self.recorder.mavlink(direction, usec * 1e-6, frame, str(_msgid(frame)))
+                self.recorder.mavlink(direction, usec * 1e-6, frame, str(msgid))
 
     def close(self) -> None:
         self._queue.put(None)

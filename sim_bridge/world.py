@@ -191,74 +191,72 @@ def target_texture(rng: np.random.Generator, kind: str, hue_shift: float = 0.0) 
     return np.clip(tex, 0, 255).astype(np.uint8)
 
 
-def _trajectory(rng: np.random.Generator, cfg: WorldConfig, start: np.ndarray, heading: float, rate: float,
-                pattern: str, cruise: float) -> np.ndarray:
-    """Integrate speed and turn-rate schedules into [K, 5] samples."""
+def _integrate(cfg: WorldConfig, start: np.ndarray, heading: float, rate: float, control,
+               home_radius: float, home_turn_limit: float) -> np.ndarray:
+    """Drive a point mass into [K, 5] samples (north, east, heading, v_north, v_east).
+
+    `control(t, applied_turn)` gives (target speed, turn rate) at t seconds after the start delay,
+    knowing the turn rate applied the step before (home steering may have replaced its own); speed
+    follows at 2 m/s^2 up and 3 m/s^2 down; beyond `home_radius` the turn steers back home."""
     steps = int((cfg.duration_s + cfg.start_delay_s) * rate) + 2
     dt = 1.0 / rate
     out = np.zeros((steps, 5))
     pos, speed = start.astype(np.float64).copy(), 0.0
-    segment_left, target_speed, turn_rate = 0.0, cruise, 0.0
     wait_steps = int(cfg.start_delay_s * rate)
+    turn_rate = 0.0
     for k in range(steps):
         if k < wait_steps:
             out[k] = (pos[0], pos[1], heading, 0.0, 0.0)
             continue
-        if segment_left <= 0:
-            kind = pattern if pattern != "mixed" else rng.choice(["straight", "turns", "stop-and-go", "random-walk"],
-                                                                 p=[0.35, 0.3, 0.2, 0.15])
-            segment_left = float(rng.uniform(6.0, 15.0))
-            target_speed = float(np.clip(rng.normal(cruise, cruise / 3), 0.5, cfg.max_speed))
-            turn_rate = 0.0
-            if kind == "turns":
-                turn_rate = float(rng.choice([-1, 1]) * rng.uniform(0.1, 0.35))
-            elif kind == "stop-and-go" and rng.uniform() < 0.6:
-                target_speed = 0.0
-                segment_left = float(rng.uniform(3.0, 6.0))
-            elif kind == "random-walk":
-                turn_rate = float(rng.normal(0, 0.3))
+        target_speed, turn_rate = control((k - wait_steps) * dt, turn_rate)
         speed += float(np.clip(target_speed - speed, -3.0 * dt, 2.0 * dt))  # braking 3, accelerating 2 m/s^2
-        if kind == "random-walk":
-            turn_rate = float(np.clip(turn_rate + rng.normal(0, 0.5) * dt, -0.5, 0.5))
-        # stay within reach: steer back towards home beyond 100 m
-        radius = float(np.hypot(*pos))
-        if radius > 100.0:
-            home_bearing = math.atan2(-pos[1], -pos[0])
-            error = math.atan2(math.sin(home_bearing - heading), math.cos(home_bearing - heading))
-            turn_rate = float(np.clip(error, -0.4, 0.4))
+        if float(np.hypot(*pos)) > home_radius:  # stay within reach
+            error = math.atan2(-pos[1], -pos[0]) - heading
+            turn_rate = float(np.clip(math.atan2(math.sin(error), math.cos(error)), -home_turn_limit,
+                                      home_turn_limit))
         heading += turn_rate * dt * min(speed / 2.0, 1.0)
         velocity = speed * np.array([math.cos(heading), math.sin(heading)])
         out[k] = (pos[0], pos[1], heading, velocity[0], velocity[1])
         pos = pos + velocity * dt
-        segment_left -= dt
     return out
+
+
+def _trajectory(rng: np.random.Generator, cfg: WorldConfig, start: np.ndarray, heading: float, rate: float,
+                pattern: str, cruise: float) -> np.ndarray:
+    """Random segments of a pattern (straight, turns, stop-and-go, random walk), each 6-15 s."""
+    dt = 1.0 / rate
+    state = {"left": 0.0, "speed": cruise, "turn": 0.0, "kind": pattern}
+
+    def control(_t: float, applied_turn: float) -> tuple[float, float]:
+        state["turn"] = applied_turn  # a turn replaced by home steering stays replaced
+        if state["left"] <= 0:
+            kind = pattern if pattern != "mixed" else rng.choice(["straight", "turns", "stop-and-go", "random-walk"],
+                                                                 p=[0.35, 0.3, 0.2, 0.15])
+            state.update(kind=kind, left=float(rng.uniform(6.0, 15.0)), turn=0.0,
+                         speed=float(np.clip(rng.normal(cruise, cruise / 3), 0.5, cfg.max_speed)))
+            if kind == "turns":
+                state["turn"] = float(rng.choice([-1, 1]) * rng.uniform(0.1, 0.35))
+            elif kind == "stop-and-go" and rng.uniform() < 0.6:
+                state.update(speed=0.0, left=float(rng.uniform(3.0, 6.0)))
+            elif kind == "random-walk":
+                state["turn"] = float(rng.normal(0, 0.3))
+        if state["kind"] == "random-walk":
+            state["turn"] = float(np.clip(state["turn"] + rng.normal(0, 0.5) * dt, -0.5, 0.5))
+        state["left"] -= dt
+        return state["speed"], state["turn"]
+
+    return _integrate(cfg, start, heading, rate, control, home_radius=100.0, home_turn_limit=0.4)
 
 
 def _scripted_trajectory(cfg: WorldConfig, start: np.ndarray, heading: float, rate: float) -> np.ndarray:
-    """Integrate a WorldConfig.script with the same acceleration limits as the random drive."""
-    steps = int((cfg.duration_s + cfg.start_delay_s) * rate) + 2
-    dt = 1.0 / rate
-    out = np.zeros((steps, 5))
-    pos, speed = start.astype(np.float64).copy(), 0.0
-    wait_steps = int(cfg.start_delay_s * rate)
+    """A WorldConfig.script driven with the same dynamics as the random drive, kept within 70 m."""
     bounds = np.cumsum([float(r[1]) for r in cfg.script])
-    for k in range(steps):
-        if k < wait_steps:
-            out[k] = (pos[0], pos[1], heading, 0.0, 0.0)
-            continue
-        t = (k - wait_steps) * dt
+
+    def control(t: float, _applied_turn: float) -> tuple[float, float]:
         row = cfg.script[min(int(np.searchsorted(bounds, t, side="right")), len(cfg.script) - 1)]
-        target_speed = 0.0 if row[0] == "stop" else float(row[2])
-        turn_rate = float(row[3]) if row[0] == "turn" else 0.0
-        speed += float(np.clip(target_speed - speed, -3.0 * dt, 2.0 * dt))
-        if float(np.hypot(*pos)) > 70.0:  # stay within the ground and the geofence: steer back home
-            error = math.atan2(-pos[1], -pos[0]) - heading
-            turn_rate = float(np.clip(math.atan2(math.sin(error), math.cos(error)), -0.3, 0.3))
-        heading += turn_rate * dt * min(speed / 2.0, 1.0)
-        velocity = speed * np.array([math.cos(heading), math.sin(heading)])
-        out[k] = (pos[0], pos[1], heading, velocity[0], velocity[1])
-        pos = pos + velocity * dt
-    return out
+        return (0.0 if row[0] == "stop" else float(row[2])), (float(row[3]) if row[0] == "turn" else 0.0)
+
+    return _integrate(cfg, start, heading, rate, control, home_radius=70.0, home_turn_limit=0.3)
 
 
 def _crossing_trajectory(target: "MovingObject", at_s: float, cfg: WorldConfig, rate: float,

@@ -20,7 +20,7 @@ from torch import nn
 
 from .base import iou
 from .model import STATrack, build_model
-from .runtime import RuntimeConfig, SpikingTracker
+from .runtime import PATHS, RuntimeConfig, SpikingTracker, runtime_for_path
 from .spiking import FiringRateProbe
 
 log = logging.getLogger(__name__)
@@ -113,10 +113,7 @@ def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple,
 EXACT_MEAN_IOU, EXACT_MIN_IOU = 0.99, 0.9
 
 
-def path_runtime(path: str) -> RuntimeConfig:
-    if path in ("onnxruntime", "onnxruntime-int8"):
-        return RuntimeConfig(mode="integer", backend=path)
-    return RuntimeConfig(mode="integer", path=path)
+FAST_PATHS = tuple(p for p in PATHS if p != "reference")  # timed against the reference in integer mode
 
 
 def best_path(entry: dict) -> dict:
@@ -167,7 +164,7 @@ def mode_difference(model: STATrack, seed: int, samples: int = 2) -> tuple[float
 
 def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, ...] = ("integer", "spikes"),
                   checkpoint: str | None = None, progress: bool = True,
-                  fast_paths: tuple[str, ...] = ("fast-fp32", "fast-bf16", "onnxruntime", "onnxruntime-int8")) -> dict:
+                  fast_paths: tuple[str, ...] = FAST_PATHS) -> dict:
     """Per model: each inference mode on the reference path, then each fast path in integer
     mode with its speed ratio and box IoU against the reference integer run."""
     frames, box = moving_frames(settings, settings.frames + settings.warmup + 1)
@@ -203,7 +200,7 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
         if reference_boxes is not None and fast_paths:
             entry["paths"] = {}
             for path in fast_paths:
-                tracker = SpikingTracker(model, path_runtime(path))
+                tracker = SpikingTracker(model, runtime_for_path(path, RuntimeConfig(mode="integer")))
                 figures, boxes = time_tracker(tracker, frames, box, settings.warmup)
                 ious = np.array([iou(a, b) for a, b in zip(boxes, reference_boxes)])
                 figures.update(speed_ratio_vs_reference=figures["fps"] / entry["integer"]["fps"],

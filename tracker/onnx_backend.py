@@ -170,26 +170,18 @@ def quantize_int8(source: str | Path, target: str | Path) -> Path:
     """onnxruntime dynamic quantisation: int8 weights (per channel), activations quantised to uint8
     per tensor at run time. Spike counts k/T are not all on that grid, so this path is measured,
     not assumed exact."""
+    import onnx
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
     try:
         quantize_dynamic(str(source), str(target), per_channel=True, weight_type=QuantType.QInt8)
     except Exception as exc:  # the quantiser raises many types
         raise OnnxError(f"int8 quantisation of {source} failed: {type(exc).__name__}: {exc}") from None
-    proto = onnx_load(target)
-    src = onnx_load(source)
+    proto = onnx.load(str(target))  # carry the statrack metadata over
     del proto.metadata_props[:]
-    proto.metadata_props.extend(src.metadata_props)
-    import onnx
-
+    proto.metadata_props.extend(onnx.load(str(source)).metadata_props)
     onnx.save(proto, str(target))
     return Path(target)
-
-
-def onnx_load(path: str | Path):
-    import onnx
-
-    return onnx.load(str(path))
 
 
 def onnx_network_for(model: STATrack, int8: bool = False) -> OnnxNetwork:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -74,6 +74,24 @@ def fastest_exact_runtime(**overrides) -> RuntimeConfig:
     flips at a rounding boundary changes the track. So the exact path is the reference one; the
     onnxruntime path (x1.5 here) is an explicit choice (`--path onnxruntime`)."""
     return RuntimeConfig(**overrides)
+
+
+# the compute paths a user can name: torch reference and transforms, and the ONNX export on onnxruntime
+PATHS = ("reference", "fast-fp32", "fast-bf16", "onnxruntime", "onnxruntime-int8")
+
+
+def runtime_for_path(path: str, base: RuntimeConfig | None = None) -> RuntimeConfig:
+    """`base` (default settings if None) run on the path a user named: one of PATHS, or `auto` for
+    `fastest_exact_runtime()`. Raises ValueError for an unknown word or a combination that cannot run."""
+    base = base or RuntimeConfig()
+    if path == "auto":
+        best = fastest_exact_runtime()
+        return replace(base, backend=best.backend, path=best.path)
+    if path not in PATHS:
+        raise ValueError(f"unknown compute path {path!r}; choose auto or one of {', '.join(PATHS)}")
+    if path.startswith("onnxruntime"):
+        return replace(base, backend=path, path="reference")
+    return replace(base, backend="torch", path=path)
 
 
 def describe_runtime(config: RuntimeConfig) -> str:

@@ -17,8 +17,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--frames", type=int, default=30, help="timed frames per mode (after warm-up)")
     t.add_argument("--warmup", type=int, default=5)
     t.add_argument("--modes", default="integer,spikes", help="inference modes timed on the reference path")
-    t.add_argument("--paths", default="fast-fp32,fast-bf16,onnxruntime,onnxruntime-int8",
-                   help="fast compute paths timed in integer mode against the reference ('' for none)")
+    t.add_argument("--paths", help="comma-separated compute paths timed in integer mode against the reference "
+                   "(default: all of fast-fp32, fast-bf16, onnxruntime, onnxruntime-int8; '' for none)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--json", action="store_true", help="print the JSON report")
     t.add_argument("--out", help="also write the JSON report to this file")
@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_tracker(args: argparse.Namespace) -> int:
-    from tracker.bench import BenchSettings, run_benchmark
+    from tracker.bench import FAST_PATHS, BenchSettings, run_benchmark
 
     from tracker.config import named_configs
 
@@ -35,12 +35,12 @@ def run_tracker(args: argparse.Namespace) -> int:
     settings = BenchSettings(frames=args.frames, warmup=args.warmup, seed=args.seed)
     models = [m for m in args.models.split(",") if m]
     modes = tuple(m for m in args.modes.split(",") if m)
-    paths = tuple(p for p in args.paths.split(",") if p)
+    paths = FAST_PATHS if args.paths is None else tuple(p for p in args.paths.split(",") if p)
     unknown = ([m for m in models if m not in named_configs()] if not args.checkpoint else []) + \
-        [m for m in modes if m not in ("integer", "spikes")] + [p for p in paths if p not in ("fast-fp32", "fast-bf16", "onnxruntime", "onnxruntime-int8")]
+        [m for m in modes if m not in ("integer", "spikes")] + [p for p in paths if p not in FAST_PATHS]
     if unknown:
         raise CommandError(f"unknown model, mode or path: {', '.join(unknown)} (models: {', '.join(named_configs())}; "
-                           "modes: integer, spikes; paths: fast-fp32, fast-bf16, onnxruntime, onnxruntime-int8)")
+                           f"modes: integer, spikes; paths: {', '.join(FAST_PATHS)})")
     if not args.json:
         print(f"timing {', '.join(models)} in {', '.join(modes)} mode, {settings.frames} frames after "
               f"{settings.warmup} warm-up")

@@ -95,26 +95,16 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
     return proc, client_urls[0], client_urls[1]
 
 
-def runtime_for(path: str):
-    from tracker.runtime import RuntimeConfig, fastest_exact_runtime
-
-    if path == "auto":
-        return fastest_exact_runtime()
-    if path == "onnxruntime":
-        return RuntimeConfig(backend="onnxruntime")
-    return RuntimeConfig(path=path)
-
-
 def _tracker(args: argparse.Namespace):
     from companion.mission import TruthTracker
     from tracker.factory import create_tracker
-    from tracker.runtime import SpikingTracker, describe_runtime
+    from tracker.runtime import SpikingTracker, describe_runtime, runtime_for_path
 
     if args.tracker == "truth":
         if not args.sim:
             raise CommandError("--tracker truth needs --sim (it uses the simulator's true box)")
         return TruthTracker()
-    tracker = create_tracker(args.tracker, args.checkpoint, runtime_for(args.path))
+    tracker = create_tracker(args.tracker, args.checkpoint, runtime_for_path(args.path))
     if isinstance(tracker, SpikingTracker):
         log.info("spiking tracker %s: %s", tracker.name, describe_runtime(tracker.config))
     return tracker

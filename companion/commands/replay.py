@@ -34,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _tracker(args: argparse.Namespace, recording):
     from companion.replay import RECORDED, TRUTH
     from tracker.factory import create_tracker
-    from tracker.runtime import RuntimeConfig
+    from tracker.runtime import RuntimeConfig, runtime_for_path
 
     if args.tracker in (RECORDED, TRUTH):
         if args.checkpoint:
@@ -47,12 +47,10 @@ def _tracker(args: argparse.Namespace, recording):
         if not spec or spec == "truth":
             raise CommandError(f"the flight's tracker ({spec}) cannot be rerun; use --tracker recorded or truth")
     runtime = dict(flown.get("runtime") or {})
-    if args.path == "onnxruntime":
-        runtime.update(backend="onnxruntime", path="reference")
-    elif args.path:
-        runtime.update(backend="torch", path=args.path)
     try:
         config = RuntimeConfig(**runtime)
+        if args.path:
+            config = runtime_for_path(args.path, config)
     except (TypeError, ValueError) as exc:
         raise CommandError(f"the flight's tracker settings {runtime} do not apply here ({exc}); choose --path") from None
     return create_tracker(spec, checkpoint, config)
@@ -62,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
     from companion.recording_reader import read_recording
     from companion.replay import replay
 
+    if args.tlog and not args.plot:
+        raise CommandError("--tlog goes into the flight plot: give --plot too")
     recording = read_recording(args.recording)
     if recording.truncated:
         print(f"note: {args.recording} is incomplete; replaying up to its last complete chunk "
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
 
 def write_outputs(recording, result, video: str | None, plot: str | None, tlog: str | None,
                   progress: bool = True) -> dict:
-    """The overlay video and flight plot a user asked for; their paths by name."""
+    """The overlay video and flight plot a user asked for, their paths by name; a .tlog goes into the plot."""
     from companion.flight_plot import write_flight_plot
     from companion.overlay_video import write_overlay_video
     from companion.tlog import read_tlog
@@ -99,6 +99,4 @@ def write_outputs(recording, result, video: str | None, plot: str | None, tlog: 
     if plot:
         telemetry = read_tlog(tlog) if tlog else None
         outputs["plot"] = write_flight_plot(recording, result, plot, telemetry)["path"]
-    elif tlog:
-        raise CommandError("--tlog goes into the flight plot: give --plot too")
     return outputs
