@@ -6,7 +6,8 @@
 #   statrack train --config configs/train/demo.yaml
 #
 # optim.max_minutes caps the wall time: on a loaded machine the run stops early, cleanly, and
-# the checkpoint's metadata records the steps actually done.
+# the checkpoint's metadata records the steps actually done. optim.cpu_bf16 runs the steps under
+# bf16 autocast (AMX): spike counts k/4 are exact in bf16, and a step is about 1.3x faster.
 model: statrack_demo
 seed: 8
 output_dir: runs/train/demo
@@ -15,7 +16,7 @@ log_every: 25
 data:
   datasets:
     - {kind: synthetic, count: 4000, first_seed: 1000000, frames: 80, weight: 1.0}
-    - {kind: rendered, count: 1500, first_seed: 2000000, frames: 80, weight: 1.0}
+    - {kind: rendered, count: 1500, first_seed: 2000000, frames: 80, weight: 1.5}
     - kind: otb
       root: ../shared/data/sot-train
       weight: 1.5
@@ -32,7 +33,8 @@ optim:
   batch_size: 16
   lr: 1.0e-3
   weight_decay: 1.0e-4
-  epochs: 7
-  lr_drop_epoch: 6
+  epochs: 10
+  lr_drop_epoch: 8
   grad_clip: 1.0
-  max_minutes: 115
+  max_minutes: 110
+  cpu_bf16: true
