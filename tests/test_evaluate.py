@@ -75,3 +75,32 @@ def test_interrupted_run_resumes_only_what_is_missing(otb_benchmark, tmp_path):
 def test_bad_benchmark_root_is_a_clear_error(tmp_path):
     proc = _eval(tmp_path / "missing", tmp_path / "out")
     assert proc.returncode == 2 and "OTB-layout root" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_rerun_with_other_weights_under_the_same_label_is_refused(otb_benchmark, tmp_path):
+    import torch
+
+    from tracker.checkpoint import save_checkpoint
+    from tracker.model import build_model
+
+    paths = []
+    for seed in (1, 2):  # two different models, both files named model.pt: one label, "model"
+        torch.manual_seed(seed)
+        paths.append(save_checkpoint(tmp_path / f"run{seed}" / "model.pt", build_model("statrack_tiny"), {"seed": seed}))
+    out = tmp_path / "eval"
+
+    def run(checkpoint):
+        return subprocess.run([sys.executable, "-m", "companion.cli", "eval", "--dataset", "otb", "--root",
+                               str(otb_benchmark), "--sequences", "Seq0", "--tracker", "statrack_tiny",
+                               "--checkpoint", str(checkpoint), "--out", str(out)],
+                              capture_output=True, text=True, timeout=600)
+
+    assert run(paths[0]).returncode == 0
+    record = out / "results" / "model" / "Seq0.json"
+    first = record.read_text()
+    assert json.loads(first)["fingerprint"]["weights_sha256"]
+    same = run(paths[0])
+    assert same.returncode == 0 and record.read_text() == first  # the same weights resume: nothing redone
+    other = run(paths[1])
+    assert other.returncode == 2 and "made by another 'model' tracker" in other.stderr
+    assert "Traceback" not in other.stderr and record.read_text() == first

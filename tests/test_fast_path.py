@@ -9,7 +9,7 @@ from tests.conftest import randomize_batchnorm, textured_frame
 from tests.test_runtime import steered_model
 from tracker.fast import fold_batchnorm, prepare_fast
 from tracker.model import build_model
-from tracker.runtime import RuntimeConfig, SpikingTracker
+from tracker.runtime import RuntimeConfig, SpikingTracker, describe_runtime
 
 
 @pytest.mark.parametrize("name", ["statrack_tiny", "statrack_s"])
@@ -56,3 +56,19 @@ def test_runtime_paths_map_boxes_back_like_the_reference(rng, path, tolerance):
 def test_unknown_path_is_rejected():
     with pytest.raises(ValueError, match="fast-bf16"):
         RuntimeConfig(path="turbo")
+
+
+def test_compiled_path_gives_the_fast_path_maps_bit_for_bit():
+    """torch.compile fuses the elementwise work only: its maps equal the eager folded model's."""
+    torch.manual_seed(0)
+    model = randomize_batchnorm(build_model("statrack_tiny").eval())
+    eager = SpikingTracker(model, RuntimeConfig(path="fast-fp32"))
+    compiled = SpikingTracker(model, RuntimeConfig(path="compiled-fp32"))
+    gen = torch.Generator().manual_seed(3)
+    with torch.inference_mode():
+        for _ in range(2):
+            z0, z1, x = (torch.randn(1, 3, s, s, generator=gen) for s in (64, 64, 128))
+            a, b = eager.network(z0, z1, x), compiled.network(z0, z1, x)
+            for key in ("score", "size", "offset"):
+                assert torch.equal(getattr(a, key), getattr(b, key)), key
+    assert "torch.compile" in describe_runtime(compiled.config)

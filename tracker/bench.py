@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from .base import iou
+from .head import decode_boxes
 from .model import STATrack, build_model
 from .runtime import PATHS, RuntimeConfig, SpikingTracker, runtime_for_path
 from .spiking import FiringRateProbe
@@ -91,9 +92,10 @@ class PeakRss:
         self.peak = max(self.peak, _rss_mib())
 
 
-def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple,
-                 warmup: int) -> tuple[dict[str, float], list[tuple[float, ...]]]:
-    """Timing figures of `update` after `warmup` frames (with peak memory), and every box returned."""
+def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, warmup: int,
+                 inputs: list | None = None) -> tuple[dict[str, float], list[tuple[float, ...]]]:
+    """Timing figures of `update` after `warmup` frames (with peak memory), and every box returned.
+    If `inputs` is a list, the network inputs of every update are appended to it."""
     times, boxes = [], []
     with PeakRss() as rss:
         tracker.init(frames[0], box)
@@ -103,10 +105,37 @@ def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple,
             if i >= warmup:
                 times.append((time.perf_counter() - t0) * 1e3)
             boxes.append(result.box)
+            if inputs is not None:
+                inputs.append(tracker.last_inputs)
     arr = np.asarray(times)
     return ({"fps": float(1e3 / np.median(arr)), "median_ms": float(np.median(arr)),
              "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size),
              "peak_rss_mib": rss.peak, "rss_delta_mib": rss.peak - rss.start}, boxes)
+
+
+def _crop_box(tracker: SpikingTracker, out) -> tuple[float, float, float, float]:
+    """The box `update` would decode from these maps, as (x, y, w, h) in crop-normalised units."""
+    score = out.score * tracker._window if tracker.config.hanning_window else out.score
+    cx, cy, w, h = (float(v) for v in decode_boxes(score, out.size, out.offset)[0][0])
+    return cx - w / 2, cy - h / 2, w, h
+
+
+def open_loop_difference(tracker: SpikingTracker, reference: list[tuple], inputs: list[tuple]) -> dict[str, float]:
+    """Each path fed the reference run's own crops, so nothing feeds back: the largest score-map
+    difference to the reference and the IoU of the boxes decoded from the two maps.
+
+    `reference` holds (score map, crop box) of the reference network for each input. Closed-loop
+    IoU (each path tracking on its own) can drift from one flipped spike count; this figure says
+    how far the network itself is from the reference."""
+    max_diff, ious = 0.0, []
+    with torch.inference_mode():
+        for (ref_score, ref_box), (z0, z1, x) in zip(reference, inputs):
+            out = tracker.network(z0, z1, x)
+            max_diff = max(max_diff, float((out.score - ref_score).abs().max()))
+            ious.append(iou(_crop_box(tracker, out), ref_box))
+    arr = np.asarray(ious)
+    return {"max_score_diff_vs_reference": max_diff, "open_loop_mean_iou_vs_reference": float(arr.mean()),
+            "open_loop_min_iou_vs_reference": float(arr.min())}
 
 
 # mean IoU against the reference at or above this, and no frame below MIN_FRAME_IOU: "exact"
@@ -187,13 +216,18 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
             weights = "random, BatchNorm set to fire (excite_batchnorm)"
         entry: dict = {"params": model.num_parameters(), "weights": weights,
                        "input": [model.config.template_size, model.config.search_size]}
-        reference_boxes = None
+        reference_boxes, reference_maps, inputs = None, [], []
         for mode in modes:
             log.info("timing %s in %s mode", name, mode)
             tracker = SpikingTracker(model, RuntimeConfig(mode=mode))
-            entry[mode], boxes = time_tracker(tracker, frames, box, settings.warmup)
+            entry[mode], boxes = time_tracker(tracker, frames, box, settings.warmup,
+                                              inputs if mode == "integer" else None)
             if mode == "integer":
                 reference_boxes = boxes
+                with torch.inference_mode():
+                    for z0, z1, x in inputs:
+                        out = tracker.network(z0, z1, x)
+                        reference_maps.append((out.score, _crop_box(tracker, out)))
             if progress:
                 print(f"  {name:12s} {mode:10s} {entry[mode]['fps']:7.2f} FPS  p99 {entry[mode]['p99_ms']:8.1f} ms",
                       flush=True)
@@ -204,12 +238,16 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
                 figures, boxes = time_tracker(tracker, frames, box, settings.warmup)
                 ious = np.array([iou(a, b) for a, b in zip(boxes, reference_boxes)])
                 figures.update(speed_ratio_vs_reference=figures["fps"] / entry["integer"]["fps"],
-                               mean_iou_vs_reference=float(ious.mean()), min_iou_vs_reference=float(ious.min()))
+                               mean_iou_vs_reference=float(ious.mean()), min_iou_vs_reference=float(ious.min()),
+                               **open_loop_difference(tracker, reference_maps, inputs))
                 entry["paths"][path] = figures
                 if progress:
                     print(f"  {name:12s} {path:10s} {figures['fps']:7.2f} FPS  p99 {figures['p99_ms']:8.1f} ms  "
                           f"x{figures['speed_ratio_vs_reference']:.2f}  IoU vs reference "
-                          f"{figures['mean_iou_vs_reference']:.3f} (min {figures['min_iou_vs_reference']:.3f})  "
+                          f"{figures['mean_iou_vs_reference']:.3f} (min {figures['min_iou_vs_reference']:.3f}), "
+                          f"same crops {figures['open_loop_mean_iou_vs_reference']:.3f} "
+                          f"(min {figures['open_loop_min_iou_vs_reference']:.3f}, "
+                          f"score diff {figures['max_score_diff_vs_reference']:.1e})  "
                           f"peak RSS {figures['peak_rss_mib']:.0f} MiB",
                           flush=True)
         if "integer" in entry:

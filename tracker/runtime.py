@@ -23,6 +23,7 @@ from .base import TrackerInputError, TrackResult, clip_box, validate_box, valida
 from .crops import CropWindow, crop, crop_window
 from .head import decode_boxes
 from .model import STATrack
+from .paths import COMPUTE_PATHS, PATHS
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +31,7 @@ IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 SpikeMode = Literal["integer", "spikes"]
-ComputePath = Literal["reference", "fast-fp32", "fast-bf16"]
+ComputePath = Literal["reference", "fast-fp32", "fast-bf16", "compiled-fp32", "compiled-bf16"]
 Backend = Literal["torch", "onnxruntime", "onnxruntime-int8"]
 
 
@@ -45,13 +46,16 @@ class RuntimeConfig:
     mode: SpikeMode = "integer"
     # reference: the model as trained. fast-fp32: BatchNorm folded, channels-last (tracker/fast.py).
     # fast-bf16: the same with bf16 compute (spike counts are exact in bf16; weights are rounded).
+    # compiled-*: the fast model through torch.compile (inductor fuses each neuron's clamp, round
+    # and scale and the residual adds into single passes; the convs stay oneDNN calls), so
+    # compiled-fp32 gives bit-for-bit the maps of fast-fp32. It compiles when the tracker is built.
     path: ComputePath = "reference"
     # torch, or onnxruntime on the ONNX export of the integer-mode network (tracker/onnx_backend.py)
     backend: Backend = "torch"
 
     def __post_init__(self) -> None:
-        if self.path not in ("reference", "fast-fp32", "fast-bf16"):
-            raise ValueError(f"path must be reference, fast-fp32 or fast-bf16, got {self.path!r}")
+        if self.path not in COMPUTE_PATHS:
+            raise ValueError(f"path must be one of {', '.join(COMPUTE_PATHS)}, got {self.path!r}")
         if self.search_factor <= 0 or self.template_factor <= 0:
             raise ValueError("crop factors must be positive")
         if self.update_interval < 1:
@@ -68,16 +72,15 @@ class RuntimeConfig:
 def fastest_exact_runtime(**overrides) -> RuntimeConfig:
     """The companion's default: the fastest path whose boxes match the fp32 reference.
 
-    Measured (`statrack bench tracker --checkpoint tracker/weights/statrack_demo.pt --frames 300`):
-    with the trained demo weights every fast path drifts from the reference over 300 frames
-    (mean IoU 0.84: onnxruntime fp32, folded fp32 and bf16 alike), because a spike count that
-    flips at a rounding boundary changes the track. So the exact path is the reference one; the
-    onnxruntime path (x1.5 here) is an explicit choice (`--path onnxruntime`)."""
+    Measured (`statrack bench tracker --checkpoint tracker/weights/statrack_demo.pt --frames 300
+    --modes integer`, demo model v2): every fast path drifts from the reference over 300 frames
+    (mean IoU 0.84-0.85), and even fed the reference's own crops the folded fp32 network differs
+    by up to 0.05 in score (mean IoU 0.94), because a spike count that flips at a rounding
+    boundary propagates through 116 neuron layers. So the exact path is the reference one;
+    compiled-fp32 (x1.86 here) and onnxruntime (x1.62) are explicit choices (`--path`)."""
     return RuntimeConfig(**overrides)
 
 
-# the compute paths a user can name: torch reference and transforms, and the ONNX export on onnxruntime
-PATHS = ("reference", "fast-fp32", "fast-bf16", "onnxruntime", "onnxruntime-int8")
 
 
 def runtime_for_path(path: str, base: RuntimeConfig | None = None) -> RuntimeConfig:
@@ -100,7 +103,9 @@ def describe_runtime(config: RuntimeConfig) -> str:
         precision = "int8 weights, dynamic uint8 activations" if config.backend.endswith("int8") else "fp32"
         return f"{config.mode} mode on onnxruntime (ONNX export, {precision})"
     precision = {"reference": "fp32 as trained", "fast-fp32": "fp32, BatchNorm folded, channels-last",
-                 "fast-bf16": "bf16 compute, BatchNorm folded, channels-last"}[config.path]
+                 "fast-bf16": "bf16 compute, BatchNorm folded, channels-last",
+                 "compiled-fp32": "fp32, BatchNorm folded, channels-last, torch.compile",
+                 "compiled-bf16": "bf16 compute, BatchNorm folded, channels-last, torch.compile"}[config.path]
     return f"{config.mode} mode on torch, {config.path} path ({precision})"
 
 
@@ -136,9 +141,11 @@ class SpikingTracker:
             from .fast import prepare_fast
 
             model = prepare_fast(model)
+        model.set_spike_mode(self.config.mode == "spikes")
+        self._autocast = self.config.path.endswith("bf16")
+        if self.config.path.startswith("compiled"):
+            model = self._compiled(model)
         self.model = model
-        self.model.set_spike_mode(self.config.mode == "spikes")
-        self._autocast = self.config.path == "fast-bf16"
         self.name = name or getattr(model, "name", None) or model.config.name
         log.info("SpikingTracker %s: %s mode, %s path, %s backend, device %s", self.name, self.config.mode,
                  self.config.path, self.config.backend, self.device)
@@ -149,6 +156,21 @@ class SpikingTracker:
         self._template2: torch.Tensor | None = None
         self._frame_index = 0
         self._frame_shape: tuple[int, int] | None = None
+        self.last_inputs: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+
+    def _compiled(self, model: STATrack):
+        """torch.compile of `model`, compiled now on zero crops so that no frame pays for it."""
+        log.info("compiling %s for the %s path (a minute or so the first time; inductor caches it)",
+                 model.config.name, self.config.path)
+        compiled = torch.compile(model, dynamic=False)
+        t = model.config.template_size
+        zeros = [torch.zeros(1, 3, s, s, device=self.device) for s in (t, t, 2 * t)]
+        started = time.perf_counter()
+        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._autocast):
+            compiled(*zeros)
+        log.info("compiled %s for the %s path in %.1f s", model.config.name, self.config.path,
+                 time.perf_counter() - started)
+        return compiled
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, config: RuntimeConfig | None = None,
@@ -166,6 +188,17 @@ class SpikingTracker:
     def _crop_tensor(self, frame: np.ndarray, box: np.ndarray, factor: float, size: int) -> tuple[torch.Tensor, CropWindow]:
         window = crop_window(box, factor, size)
         return to_tensor(crop(frame, window), self.device), window
+
+    def network(self, template1: torch.Tensor, template2: torch.Tensor, search: torch.Tensor):
+        """The network on crops as `update` runs it (this path's precision), with fp32 maps out.
+
+        Public so that the speed benchmark can feed every path the reference's own crops and
+        compare score maps without the track feeding back."""
+        self.last_inputs = (template1, template2, search)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._autocast):
+            out = self.model(template1, template2, search)
+        out.score, out.size, out.offset = out.score.float(), out.size.float(), out.offset.float()
+        return out
 
     # -- protocol ------------------------------------------------------------------------
     def init(self, frame: np.ndarray, box: tuple[float, float, float, float]) -> None:
@@ -189,9 +222,8 @@ class SpikingTracker:
         self._frame_index += 1
         search, window = self._crop_tensor(frame, self._box, self.config.search_factor, self.model.config.search_size)
         t_pre = time.perf_counter()
-        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._autocast):
-            out = self.model(self._template1, self._template2, search)
-            out.score, out.size, out.offset = out.score.float(), out.size.float(), out.offset.float()
+        with torch.inference_mode():
+            out = self.network(self._template1, self._template2, search)
             score_map = out.score * self._window if self.config.hanning_window else out.score
             boxes, _ = decode_boxes(score_map, out.size, out.offset)
             # The reported score is the network's own at the chosen cell, not the windowed one.

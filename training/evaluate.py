@@ -4,12 +4,15 @@ analysis reads only those files (CONVENTIONS 7).
 Results: <out>/results/<tracker>/<seq>.txt (one x,y,w,h line per frame, 0-based pixels, the
 format published raw results use) and <seq>.json (per-frame times, firing rate and energy for
 spiking trackers). The .json is written last, atomically: a sequence with one is finished and
-a rerun skips it, so an interrupted run resumes where it stopped.
+a rerun skips it, so an interrupted run resumes where it stopped. Each record carries the
+tracker's fingerprint (name, mode, path and the SHA-256 of its weights file), and a rerun with
+other weights under the same label is refused instead of silently mixing old and new results.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import logging
 import os
@@ -44,6 +47,28 @@ class TrackerSpec:
             return Path(self.checkpoint).stem
         return Path(self.name).stem if Path(self.name).suffix else self.name
 
+    def weights_file(self) -> Path | None:
+        """The file the tracker's weights come from, if any (`demo` is the shipped checkpoint)."""
+        if self.checkpoint:
+            return Path(self.checkpoint)
+        if self.name == "demo":
+            from tracker.factory import DEMO_CHECKPOINT
+
+            return DEMO_CHECKPOINT
+        return Path(self.name) if Path(self.name).suffix and Path(self.name).is_file() else None
+
+    def fingerprint(self) -> dict:
+        """What makes two runs of this label the same tracker."""
+        weights = self.weights_file()
+        digest = None
+        if weights is not None and weights.is_file():
+            digest = hashlib.sha256(weights.read_bytes()).hexdigest()
+        return {"name": self.name, "mode": self.mode, "path": self.path, "weights_sha256": digest}
+
+
+class ResultMismatchError(RuntimeError):
+    """A finished result in the output folder was made by another tracker under the same label."""
+
 
 def _atomic_write(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
@@ -65,7 +90,7 @@ def first_valid_frame(gt: np.ndarray) -> int:
 
 
 def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: int = 0,
-                 show_frames: bool = False) -> dict:
+                 show_frames: bool = False, fingerprint: dict | None = None) -> dict:
     """Track one sequence from its first annotated frame; write and return its record."""
     import torch
 
@@ -94,7 +119,8 @@ def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: 
     record = {"tracker": spec.label, "sequence": seq.name, "frames": len(seq), "init_frame": start,
               "median_ms": float(np.median(times)) if times else float("nan"),
               "fps": float(1e3 / np.median(times)) if times else float("nan"),
-              "invalid_outputs": int(len(valid) - sum(valid)), "times_ms": [round(t, 3) for t in times]}
+              "invalid_outputs": int(len(valid) - sum(valid)), "times_ms": [round(t, 3) for t in times],
+              "fingerprint": fingerprint if fingerprint is not None else spec.fingerprint()}
     if isinstance(meter, EnergyMeter):
         energy = meter.report()
         record.update(energy_mj=energy.energy_mj, ann_energy_mj=energy.ann_energy_mj,
@@ -107,15 +133,32 @@ def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: 
 
 
 def _worker(args: tuple) -> dict:
-    spec, seq, out, threads = args
-    return run_sequence(spec, seq, out, threads)
+    spec, seq, out, threads, fingerprint = args
+    return run_sequence(spec, seq, out, threads, fingerprint=fingerprint)
+
+
+def _finished(out: Path, spec: TrackerSpec, seq: BenchmarkSequence, fingerprint: dict) -> bool:
+    """True if this tracker already has a result for `seq`; raises if another tracker made it."""
+    js = result_paths(out, spec.label, seq.name)[1]
+    if not js.exists():
+        return False
+    try:
+        recorded = json.loads(js.read_text()).get("fingerprint")
+    except (OSError, json.JSONDecodeError):
+        return False  # a damaged record is redone
+    if recorded != fingerprint:
+        raise ResultMismatchError(
+            f"{js} was made by another '{spec.label}' tracker ({recorded or 'no fingerprint: an older run'}, now "
+            f"{fingerprint}); evaluate into a new --out folder or delete {js.parent}")
+    return True
 
 
 def run_benchmark(specs: list[TrackerSpec], sequences: list[BenchmarkSequence], out: str | Path,
                   workers: int = 1, progress: bool = True) -> None:
     """Run every tracker on every unfinished sequence, in `workers` processes."""
     out = Path(out)
-    todo = [(spec, seq) for spec in specs for seq in sequences if not result_paths(out, spec.label, seq.name)[1].exists()]
+    fingerprints = {spec: spec.fingerprint() for spec in specs}
+    todo = [(spec, seq) for spec in specs for seq in sequences if not _finished(out, spec, seq, fingerprints[spec])]
     done = len(specs) * len(sequences) - len(todo)
     if done:
         log.info("resuming: %d of %d tracker-sequence runs already finished", done, len(specs) * len(sequences))
@@ -124,12 +167,12 @@ def run_benchmark(specs: list[TrackerSpec], sequences: list[BenchmarkSequence], 
     try:
         if workers <= 1:
             for spec, seq in todo:
-                run_sequence(spec, seq, out, show_frames=progress)
+                run_sequence(spec, seq, out, show_frames=progress, fingerprint=fingerprints[spec])
                 bar.update(1)
         else:
             threads = max(1, (os.cpu_count() or 1) // workers)
             with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                futures = [pool.submit(_worker, (spec, seq, out, threads)) for spec, seq in todo]
+                futures = [pool.submit(_worker, (spec, seq, out, threads, fingerprints[spec])) for spec, seq in todo]
                 for future in as_completed(futures):
                     future.result()
                     bar.update(1)

@@ -88,14 +88,6 @@ def weights_digest(module: torch.nn.Module) -> str:
     return digest.hexdigest()
 
 
-def _single_threaded_worker(_worker_id: int) -> None:
-    """Loader workers render and crop with OpenCV, whose own thread pool would otherwise contend
-    with the training threads for the same cores (torch already runs workers single-threaded)."""
-    import cv2
-
-    cv2.setNumThreads(1)
-
-
 class Trainer:
     def __init__(self, cfg: TrainConfig, device: str | None = None) -> None:
         self.cfg = cfg
@@ -145,8 +137,7 @@ class Trainer:
         batches = StepBatchSampler(start_step, self.total_steps, cfg.optim.batch_size, self.dist.rank,
                                    self.dist.world_size)
         return DataLoader(pairs, batch_sampler=batches, num_workers=cfg.data.num_workers,
-                          generator=torch.Generator(), pin_memory=self.device.type == "cuda",
-                          worker_init_fn=_single_threaded_worker if cfg.data.num_workers else None)
+                          generator=torch.Generator(), pin_memory=self.device.type == "cuda")
 
     def _lr_factor(self, step: int) -> float:
         return self.cfg.optim.lr_drop_factor if step >= self.drop_step else 1.0

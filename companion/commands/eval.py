@@ -42,7 +42,7 @@ def _seeds(text: str) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     from training.datasets.benchmarks import load_benchmark, rendered_sequences, synthetic_sequences
-    from training.evaluate import TrackerSpec, run_benchmark
+    from training.evaluate import ResultMismatchError, TrackerSpec, run_benchmark
     from training.report import analyse, table_rows
 
     names = [s for s in (args.sequences or "").split(",") if s] or None
@@ -65,7 +65,10 @@ def run(args: argparse.Namespace) -> int:
 
     for spec in specs:  # fail fast, before any worker starts, on a bad name or checkpoint
         create_tracker(spec.name, spec.checkpoint)
-    run_benchmark(specs, sequences, args.out, workers=args.workers, progress=not args.json)
+    try:
+        run_benchmark(specs, sequences, args.out, workers=args.workers, progress=not args.json)
+    except ResultMismatchError as exc:
+        raise CommandError(str(exc)) from None
     report = analyse(args.out, args.dataset, sequences, labels)
     if args.json:
         sys.stdout.write(json.dumps(report, indent=2) + "\n")

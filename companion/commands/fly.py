@@ -14,6 +14,8 @@ from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
+from tracker.paths import PATHS
+
 from .common import CommandError, parse_box
 
 log = logging.getLogger(__name__)
@@ -38,10 +40,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="demo (the shipped trained model, default), a checkpoint or .onnx file, statrack / statrack_s "
                         "/ statrack_demo (fresh weights), opencv-mil, or truth (--sim only)")
     p.add_argument("--checkpoint", help="weights for the spiking tracker")
-    p.add_argument("--path", choices=["auto", "reference", "fast-fp32", "fast-bf16", "onnxruntime"], default="auto",
+    p.add_argument("--path", choices=["auto", *PATHS], default="auto",
                    help="spiking tracker compute path; auto = the fastest one that stays exact to the fp32 "
-                        "reference on trained weights (measured: the reference itself; onnxruntime is 1.5x faster "
-                        "but drifts)")
+                        "reference on trained weights (measured: the reference itself; compiled-fp32 is 1.9x "
+                        "faster but drifts)")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
     p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
     p.add_argument("--scenario", choices=["random", "demo"], default="random",

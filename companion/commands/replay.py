@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from tracker.paths import PATHS
+
 from .common import CommandError, emit_json
 
 
@@ -20,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracker", default="recorded",
                    help="recorded | truth | same | statrack_demo | a checkpoint | opencv-mil ... (default recorded)")
     p.add_argument("--checkpoint", help="weights for a spiking tracker")
-    p.add_argument("--path", choices=["reference", "fast-fp32", "fast-bf16", "onnxruntime"],
+    p.add_argument("--path", choices=list(PATHS),
                    help="compute path of a rerun spiking tracker (default: the flight's)")
     p.add_argument("--video", help="write the overlay video here (.mp4)")
     p.add_argument("--plot", help="write the flight plot here (.png)")
