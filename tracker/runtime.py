@@ -77,7 +77,7 @@ def fastest_exact_runtime(**overrides) -> RuntimeConfig:
     (mean IoU 0.84-0.85), and even fed the reference's own crops the folded fp32 network differs
     by up to 0.05 in score (mean IoU 0.94), because a spike count that flips at a rounding
     boundary propagates through 116 neuron layers. So the exact path is the reference one;
-    compiled-fp32 (x1.86 here) and onnxruntime (x1.62) are explicit choices (`--path`)."""
+    compiled-fp32 (x1.9 here) and onnxruntime (x1.8) are explicit choices (`--path`)."""
     return RuntimeConfig(**overrides)
 
 
