@@ -19,7 +19,6 @@ import torch
 from torch import nn
 
 from .base import iou
-from .head import decode_boxes
 from .model import STATrack, build_model
 from .runtime import PATHS, RuntimeConfig, SpikingTracker, runtime_for_path
 from .spiking import FiringRateProbe
@@ -115,8 +114,7 @@ def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, 
 
 def _crop_box(tracker: SpikingTracker, out) -> tuple[float, float, float, float]:
     """The box `update` would decode from these maps, as (x, y, w, h) in crop-normalised units."""
-    score = out.score * tracker._window if tracker.config.hanning_window else out.score
-    cx, cy, w, h = (float(v) for v in decode_boxes(score, out.size, out.offset)[0][0])
+    cx, cy, w, h = (float(v) for v in tracker.decode(out)[0][0])
     return cx - w / 2, cy - h / 2, w, h
 
 

@@ -26,6 +26,19 @@ def default_checkpoint() -> Path | None:
     return DEMO_CHECKPOINT if DEMO_CHECKPOINT.is_file() else None
 
 
+def weights_file(spec: str, checkpoint: str | None = None) -> Path | None:
+    """The file whose contents decide what `create_tracker(spec, checkpoint)` builds (a checkpoint,
+    the shipped demo model, an .onnx or model-config file), or None for OpenCV trackers and named
+    models with fresh weights. Evaluation fingerprints results with it."""
+    if checkpoint:
+        return Path(checkpoint)
+    if spec == DEMO:
+        return DEMO_CHECKPOINT
+    if spec.startswith("opencv-"):
+        return None
+    return Path(spec) if Path(spec).is_file() else None
+
+
 def create_tracker(spec: str, checkpoint: str | None = None, runtime: RuntimeConfig | None = None,
                    device: str = "cpu") -> Tracker:
     runtime = runtime or RuntimeConfig()

@@ -81,8 +81,6 @@ def fastest_exact_runtime(**overrides) -> RuntimeConfig:
     return RuntimeConfig(**overrides)
 
 
-
-
 def runtime_for_path(path: str, base: RuntimeConfig | None = None) -> RuntimeConfig:
     """`base` (default settings if None) run on the path a user named: one of PATHS, or `auto` for
     `fastest_exact_runtime()`. Raises ValueError for an unknown word or a combination that cannot run."""
@@ -200,6 +198,12 @@ class SpikingTracker:
         out.score, out.size, out.offset = out.score.float(), out.size.float(), out.offset.float()
         return out
 
+    def decode(self, out) -> tuple[torch.Tensor, torch.Tensor]:
+        """(boxes [1, 4] as crop-normalised cx, cy, w, h; the score map they were picked from,
+        Hanning-windowed if configured): the choice `update` makes from the network's maps."""
+        score_map = out.score * self._window if self.config.hanning_window else out.score
+        return decode_boxes(score_map, out.size, out.offset)[0], score_map
+
     # -- protocol ------------------------------------------------------------------------
     def init(self, frame: np.ndarray, box: tuple[float, float, float, float]) -> None:
         frame = validate_frame(frame)
@@ -224,8 +228,7 @@ class SpikingTracker:
         t_pre = time.perf_counter()
         with torch.inference_mode():
             out = self.network(self._template1, self._template2, search)
-            score_map = out.score * self._window if self.config.hanning_window else out.score
-            boxes, _ = decode_boxes(score_map, out.size, out.offset)
+            boxes, score_map = self.decode(out)
             # The reported score is the network's own at the chosen cell, not the windowed one.
             raw_score = float(out.score.flatten(1).gather(1, score_map.flatten(1).argmax(1, keepdim=True)))
             finite = bool(torch.isfinite(out.score).all() and torch.isfinite(out.size).all()

@@ -47,19 +47,11 @@ class TrackerSpec:
             return Path(self.checkpoint).stem
         return Path(self.name).stem if Path(self.name).suffix else self.name
 
-    def weights_file(self) -> Path | None:
-        """The file the tracker's weights come from, if any (`demo` is the shipped checkpoint)."""
-        if self.checkpoint:
-            return Path(self.checkpoint)
-        if self.name == "demo":
-            from tracker.factory import DEMO_CHECKPOINT
-
-            return DEMO_CHECKPOINT
-        return Path(self.name) if Path(self.name).suffix and Path(self.name).is_file() else None
-
     def fingerprint(self) -> dict:
         """What makes two runs of this label the same tracker."""
-        weights = self.weights_file()
+        from tracker.factory import weights_file
+
+        weights = weights_file(self.name, self.checkpoint)
         digest = None
         if weights is not None and weights.is_file():
             digest = hashlib.sha256(weights.read_bytes()).hexdigest()
