@@ -26,6 +26,9 @@ class FilterConfig:
     ground_measurement_m: float = 1.5
     ground_accel: float = 3.0
     max_coast_s: float = 2.0
+    # The box filter's prediction is where the tracker searches the next frame (while the filter
+    # has had a measurement within max_coast_s); off, the tracker searches around its own answer.
+    guide_tracker: bool = True
 
 
 def _gate(kf: KalmanFilter, z: np.ndarray) -> float:

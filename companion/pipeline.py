@@ -9,6 +9,7 @@ that reruns the tracker changes only the boxes and shows what that does downstre
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -123,6 +124,23 @@ class FollowPipeline:
         if ok:
             self.target_time = capture_time
         return MeasureOutcome(True, (float(point[0]), float(point[1])), bool(ok))
+
+    def search_box(self, capture_time: float) -> Box | None:
+        """Where the tracker should look in a frame captured at `capture_time`: the box filter's
+        prediction, smoothed in size and coasting through rejected boxes, while it has had a
+        measurement within max_coast_s. None (the tracker looks around its own last answer) when
+        guidance is off, the filter has nothing fresh to say or predicts the target out of the image."""
+        bf = self.box_filter
+        if not self.filter_cfg.guide_tracker or bf.last_update is None:
+            return None
+        if capture_time - bf.last_update > self.filter_cfg.max_coast_s:
+            return None
+        x, y, w, h = bf.box_at(capture_time)
+        if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 1.0 or h <= 1.0:
+            return None
+        if not (0.0 <= x + w / 2 < self.camera.width and 0.0 <= y + h / 2 < self.camera.height):
+            return None  # predicted out of the image: nothing there to search
+        return x, y, w, h
 
     def tick(self, x: TickInputs) -> TickOutcome:
         position = np.asarray(x.position_ned, dtype=float)

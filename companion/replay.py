@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from tracker.base import iou
+from tracker.base import SearchGuidedTracker, iou
 
 from .control import FollowConfig
 from .filter import FilterConfig
@@ -73,7 +73,7 @@ def build_pipeline(config: dict) -> FollowPipeline:
     try:
         mission, camera = config["mission"], config["camera"]
         return FollowPipeline(CameraModel(**camera), FollowConfig(**mission["follow"]),
-                              SafetyConfig(**mission["safety"]), FilterConfig(**mission["filter"]))
+                              SafetyConfig(**mission["safety"]), FilterConfig(**{"guide_tracker": False, **mission["filter"]}))  # older runs flew unguided
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordingError(f"the recording's run config cannot rebuild the pipeline: {exc}") from None
 
@@ -133,7 +133,9 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
                         missing += 1
                         raw, score, valid = None, 0.0, False
                     else:
-                        out = tracker.update(image)
+                        hint = pipeline.search_box(float(ev["capture_time"])) \
+                            if isinstance(tracker, SearchGuidedTracker) else None
+                        out = tracker.update(image) if hint is None else tracker.update_near(image, hint)
                         raw, score, valid = tuple(float(v) for v in out.box), float(out.score), bool(out.valid)
                 if truth_box is not None:
                     if raw is not None:

@@ -44,6 +44,18 @@ class Tracker(Protocol):
     def update(self, frame: np.ndarray) -> TrackResult: ...
 
 
+@runtime_checkable
+class SearchGuidedTracker(Tracker, Protocol):
+    """A tracker that can be told where to look in the next frame.
+
+    A tracker alone searches around its own previous answer, so one bad frame (a box grown over
+    two cars, a jump onto a look-alike, a guess while the target is occluded) becomes the next
+    frame's search region. The companion's box filter knows where the target should be; with
+    `update_near` it sets the search region, and the tracker still answers from the image."""
+
+    def update_near(self, frame: np.ndarray, box: tuple[float, float, float, float]) -> TrackResult: ...
+
+
 def validate_frame(frame: object) -> np.ndarray:
     """Return the frame as a contiguous [H, W, 3] uint8 array or raise TrackerInputError."""
     if not isinstance(frame, np.ndarray):

@@ -8,3 +8,12 @@ from __future__ import annotations
 COMPUTE_PATHS = ("reference", "fast-fp32", "fast-bf16", "compiled-fp32", "compiled-bf16")
 # every path a user can name: the torch ones and the ONNX export on onnxruntime
 PATHS = COMPUTE_PATHS + ("onnxruntime", "onnxruntime-int8")
+
+# Box post-processing presets (RuntimeConfig.size_lr, .lost_score). "damped" is the default:
+# size moved toward the network's by size_lr x score per frame, the box held when the score is
+# below lost_score. "ostrack" takes the network's box as is, as OSTrack's tracker (and SPEC 4.4)
+# does. Chosen on synthetic seeds 6000-6029 and the closed loop, not on the reported benchmarks.
+POSTPROCESS: dict[str, dict[str, float | None]] = {
+    "damped": {"size_lr": 0.2, "lost_score": 0.4},
+    "ostrack": {"size_lr": None, "lost_score": 0.0},
+}

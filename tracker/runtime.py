@@ -23,7 +23,7 @@ from .base import TrackerInputError, TrackResult, clip_box, validate_box, valida
 from .crops import CropWindow, crop, crop_window
 from .head import decode_boxes
 from .model import STATrack
-from .paths import COMPUTE_PATHS, PATHS
+from .paths import COMPUTE_PATHS, PATHS, POSTPROCESS
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +52,20 @@ class RuntimeConfig:
     path: ComputePath = "reference"
     # torch, or onnxruntime on the ONNX export of the integer-mode network (tracker/onnx_backend.py)
     backend: Backend = "torch"
+    # Post-processing beyond OSTrack's (which takes the network's box as is, whatever its score):
+    # size_lr, when set, moves the size toward the network's by size_lr x score per frame
+    # (SiamRPN's rule), so one frame's box grown over two objects or shrunk under an occluder
+    # does not become the next search region's scale. Below lost_score the target counts as not
+    # found (pytracking's rule): the box stays where it was and the template is left alone.
+    # Defaults: tracker.paths.POSTPROCESS["damped"]; POSTPROCESS["ostrack"] turns both off.
+    size_lr: float | None = POSTPROCESS["damped"]["size_lr"]
+    lost_score: float = POSTPROCESS["damped"]["lost_score"]  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
+        if self.size_lr is not None and not 0.0 < self.size_lr <= 1.0:
+            raise ValueError(f"size_lr must be in (0, 1] or None, got {self.size_lr}")
+        if not 0.0 <= self.lost_score < 1.0:
+            raise ValueError(f"lost_score must be in [0, 1), got {self.lost_score}")
         if self.path not in COMPUTE_PATHS:
             raise ValueError(f"path must be one of {', '.join(COMPUTE_PATHS)}, got {self.path!r}")
         if self.search_factor <= 0 or self.template_factor <= 0:
@@ -99,12 +111,18 @@ def describe_runtime(config: RuntimeConfig) -> str:
     """One line for start-up logs: which network, path and precision runs."""
     if config.backend != "torch":
         precision = "int8 weights, dynamic uint8 activations" if config.backend.endswith("int8") else "fp32"
-        return f"{config.mode} mode on onnxruntime (ONNX export, {precision})"
+        return f"{config.mode} mode on onnxruntime (ONNX export, {precision}); {describe_postprocess(config)}"
     precision = {"reference": "fp32 as trained", "fast-fp32": "fp32, BatchNorm folded, channels-last",
                  "fast-bf16": "bf16 compute, BatchNorm folded, channels-last",
                  "compiled-fp32": "fp32, BatchNorm folded, channels-last, torch.compile",
                  "compiled-bf16": "bf16 compute, BatchNorm folded, channels-last, torch.compile"}[config.path]
-    return f"{config.mode} mode on torch, {config.path} path ({precision})"
+    return f"{config.mode} mode on torch, {config.path} path ({precision}); {describe_postprocess(config)}"
+
+
+def describe_postprocess(config: RuntimeConfig) -> str:
+    size = "network size as is" if config.size_lr is None else f"size damped by {config.size_lr:g} x score"
+    held = f"box held below score {config.lost_score:g}" if config.lost_score > 0 else "never held"
+    return f"{size}, {held}"
 
 
 def hann2d(size: int) -> np.ndarray:
@@ -240,13 +258,39 @@ class SpikingTracker:
             return TrackResult(tuple(float(v) for v in clip_box(self._box, width, height, self.config.clip_margin)),
                                0.0, valid=False, timing_ms=self._timing(start, t_pre, t_net))
         predicted = clip_box(window.to_frame(box_norm), width, height, self.config.clip_margin)
-        self._box = predicted
         score = float(min(max(raw_score, 0.0), 1.0))
+        if score < self.config.lost_score:  # not found: keep looking where it was, at its size
+            kept = clip_box(self._box, width, height, self.config.clip_margin)
+            self._box = kept
+            return TrackResult(tuple(float(v) for v in kept), score, valid=True,
+                               timing_ms=self._timing(start, t_pre, t_net))
+        if self.config.size_lr is not None:
+            predicted = self._damped_size(predicted, score, width, height)
+        self._box = predicted
         if self._frame_index % self.config.update_interval == 0 and score > self.config.update_threshold:
             self._template2, _ = self._crop_tensor(frame, predicted, self.config.template_factor,
                                                    self.model.config.template_size)
         return TrackResult(tuple(float(v) for v in predicted), score, valid=True,
                            timing_ms=self._timing(start, t_pre, t_net))
+
+    def _damped_size(self, predicted: np.ndarray, score: float, width: int, height: int) -> np.ndarray:
+        """The network's centre with the size moved from the previous one by size_lr x score."""
+        lr = min(1.0, self.config.size_lr * score)
+        w = (1.0 - lr) * self._box[2] + lr * predicted[2]
+        h = (1.0 - lr) * self._box[3] + lr * predicted[3]
+        cx, cy = predicted[0] + predicted[2] / 2, predicted[1] + predicted[3] / 2
+        return clip_box(np.array([cx - w / 2, cy - h / 2, w, h]), width, height, self.config.clip_margin)
+
+    def update_near(self, frame: np.ndarray, box: tuple[float, float, float, float]) -> TrackResult:
+        """`update`, searching around `box` (the caller's prediction of the target) instead of the
+        previous answer. The template slots are untouched: only where to look changes."""
+        if self._box is None:
+            raise TrackerInputError("update_near() called before init()")
+        frame = validate_frame(frame)
+        arr = validate_box(box, frame.shape)
+        height, width = frame.shape[:2]
+        self._box = clip_box(arr, width, height, margin=min(self.config.clip_margin, arr[2], arr[3]))
+        return self.update(frame)
 
     @staticmethod
     def _timing(start: float, t_pre: float, t_net: float) -> dict[str, float]:

@@ -40,6 +40,7 @@ class TrackerSpec:
     checkpoint: str | None = None
     mode: str = "integer"
     path: str = "reference"
+    postprocess: str = "damped"  # a key of tracker.paths.POSTPROCESS (spiking trackers only)
 
     @property
     def label(self) -> str:
@@ -55,7 +56,8 @@ class TrackerSpec:
         digest = None
         if weights is not None and weights.is_file():
             digest = hashlib.sha256(weights.read_bytes()).hexdigest()
-        return {"name": self.name, "mode": self.mode, "path": self.path, "weights_sha256": digest}
+        return {"name": self.name, "mode": self.mode, "path": self.path, "postprocess": self.postprocess,
+                "weights_sha256": digest}
 
 
 class ResultMismatchError(RuntimeError):
@@ -88,11 +90,13 @@ def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: 
 
     from tracker.energy import EnergyMeter
     from tracker.factory import create_tracker
+    from tracker.paths import POSTPROCESS
     from tracker.runtime import RuntimeConfig
 
     if threads:
         torch.set_num_threads(threads)
-    tracker = create_tracker(spec.name, spec.checkpoint, RuntimeConfig(mode=spec.mode, path=spec.path))
+    tracker = create_tracker(spec.name, spec.checkpoint,
+                             RuntimeConfig(mode=spec.mode, path=spec.path, **POSTPROCESS[spec.postprocess]))
     start = first_valid_frame(seq.ground_truth)
     boxes = np.full((len(seq), 4), np.nan)
     boxes[start] = seq.ground_truth[start]

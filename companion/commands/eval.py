@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from tracker.paths import POSTPROCESS
+
 from .common import CommandError
 
 
@@ -26,6 +28,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", type=int, default=120, help="synthetic / rendered: frames per sequence")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one sequence each)")
     p.add_argument("--mode", choices=["integer", "spikes"], default="integer")
+    p.add_argument("--postprocess", choices=list(POSTPROCESS), default="damped",
+                   help="spiking trackers' box post-processing: damped (default: size damped by score, box held "
+                        "when the score is low) or ostrack (the network's box as is, as the paper's toolkit)")
     p.add_argument("--json", action="store_true", help="print the JSON report")
     p.set_defaults(run=run)
 
@@ -57,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         sequences = load_benchmark(args.dataset, args.root, names)
     if not sequences:
         raise CommandError("no sequences to evaluate")
-    specs = [TrackerSpec(t, None if t.startswith("opencv-") else args.checkpoint, args.mode) for t in args.tracker]
+    specs = [TrackerSpec(t, None if t.startswith("opencv-") else args.checkpoint, args.mode,
+                         postprocess=args.postprocess) for t in args.tracker]
     labels = [s.label for s in specs]
     if len(set(labels)) != len(labels):
         raise CommandError(f"two trackers would share a result folder: {labels}")

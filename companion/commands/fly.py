@@ -14,7 +14,7 @@ from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from tracker.paths import PATHS
+from tracker.paths import PATHS, POSTPROCESS
 
 from .common import CommandError, parse_box
 
@@ -44,6 +44,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="spiking tracker compute path; auto = the fastest one that stays exact to the fp32 "
                         "reference on trained weights (measured: the reference itself; compiled-fp32 is 1.9x "
                         "faster but drifts)")
+    p.add_argument("--postprocess", choices=list(POSTPROCESS), default="damped",
+                   help="spiking tracker box post-processing: damped (size damped by score, box held when the "
+                        "score is low) or ostrack (the network's box as is)")
+    p.add_argument("--unguided", action="store_true",
+                   help="the tracker searches around its own last box instead of the box filter's prediction")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
     p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
     p.add_argument("--scenario", choices=["random", "demo"], default="random",
@@ -100,13 +105,14 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
 def _tracker(args: argparse.Namespace):
     from companion.mission import TruthTracker
     from tracker.factory import create_tracker
-    from tracker.runtime import SpikingTracker, describe_runtime, runtime_for_path
+    from tracker.runtime import RuntimeConfig, SpikingTracker, describe_runtime, runtime_for_path
 
     if args.tracker == "truth":
         if not args.sim:
             raise CommandError("--tracker truth needs --sim (it uses the simulator's true box)")
         return TruthTracker()
-    tracker = create_tracker(args.tracker, args.checkpoint, runtime_for_path(args.path))
+    runtime = runtime_for_path(args.path, RuntimeConfig(**POSTPROCESS[args.postprocess]))
+    tracker = create_tracker(args.tracker, args.checkpoint, runtime)
     if isinstance(tracker, SpikingTracker):
         log.info("spiking tracker %s: %s", tracker.name, describe_runtime(tracker.config))
     return tracker
@@ -149,6 +155,7 @@ def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg) -> di
 
 def run(args: argparse.Namespace) -> int:
     from companion.control import FollowConfig
+    from companion.filter import FilterConfig
     from companion.geometry import CameraModel
     from companion.mission import Mission, MissionConfig
     from companion.sources import FolderSource, SimulatedCamera, VideoSource
@@ -168,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = MissionConfig(seconds=args.seconds, takeoff=not args.no_takeoff, end_action=args.end,
                         initial_box=parse_box(args.box) if args.box else None,
                         follow=FollowConfig(standoff_m=args.distance, height_m=args.height),
+                        filter=FilterConfig(guide_tracker=not args.unguided),
                         ready_timeout_s=180.0)
     sim_proc = None
     source = link = recorder = tap = mission = None

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from tracker.paths import PATHS
+from tracker.paths import PATHS, POSTPROCESS
 
 from .common import CommandError, emit_json
 
@@ -48,7 +48,8 @@ def _tracker(args: argparse.Namespace, recording):
         spec, checkpoint = flown.get("spec"), checkpoint or flown.get("checkpoint")
         if not spec or spec == "truth":
             raise CommandError(f"the flight's tracker ({spec}) cannot be rerun; use --tracker recorded or truth")
-    runtime = dict(flown.get("runtime") or {})
+    # flights recorded before the post-processing settings existed ran OSTrack's
+    runtime = {**POSTPROCESS["ostrack"], **(flown.get("runtime") or {})}
     try:
         config = RuntimeConfig(**runtime)
         if args.path:
