@@ -20,6 +20,7 @@ from torch import nn
 
 from .base import iou
 from .model import STATrack, build_model
+from .paths import POSTPROCESS
 from .runtime import PATHS, RuntimeConfig, SpikingTracker, runtime_for_path
 from .spiking import FiringRateProbe
 
@@ -112,6 +113,11 @@ def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, 
              "peak_rss_mib": rss.peak, "rss_delta_mib": rss.peak - rss.start}, boxes)
 
 
+def bench_tracker(model: STATrack, mode: str, path: str = "reference") -> SpikingTracker:
+    """A tracker for the benchmark: `path` in `mode`, boxes as the network gives them."""
+    return SpikingTracker(model, runtime_for_path(path, RuntimeConfig(mode=mode, **EXACTNESS_POSTPROCESS)))
+
+
 def _crop_box(tracker: SpikingTracker, out) -> tuple[float, float, float, float]:
     """The box `update` would decode from these maps, as (x, y, w, h) in crop-normalised units."""
     cx, cy, w, h = (float(v) for v in tracker.decode(out)[0][0])
@@ -141,6 +147,10 @@ EXACT_MEAN_IOU, EXACT_MIN_IOU = 0.99, 0.9
 
 
 FAST_PATHS = tuple(p for p in PATHS if p != "reference")  # timed against the reference in integer mode
+# Exactness is judged on the network's own boxes: with the default post-processing a clip the
+# model scores low on holds the initial box in every path, and identical held boxes would
+# report a difference of zero whatever the network did.
+EXACTNESS_POSTPROCESS = POSTPROCESS["ostrack"]
 
 
 def best_path(entry: dict) -> dict:
@@ -198,7 +208,7 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
     report: dict = {
         "cpu": cpu_model(), "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
         "torch": torch.__version__, "frames": settings.frames, "warmup": settings.warmup,
-        "frame_size": [settings.frame_width, settings.frame_height], "models": {},
+        "frame_size": [settings.frame_width, settings.frame_height], "postprocess": "ostrack", "models": {},
     }
     if checkpoint:
         models = [checkpoint]  # one checkpoint, one model; reported under its config's name
@@ -217,7 +227,7 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
         reference_boxes, reference_maps, inputs = None, [], []
         for mode in modes:
             log.info("timing %s in %s mode", name, mode)
-            tracker = SpikingTracker(model, RuntimeConfig(mode=mode))
+            tracker = bench_tracker(model, mode)
             entry[mode], boxes = time_tracker(tracker, frames, box, settings.warmup,
                                               inputs if mode == "integer" else None)
             if mode == "integer":
@@ -232,7 +242,7 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
         if reference_boxes is not None and fast_paths:
             entry["paths"] = {}
             for path in fast_paths:
-                tracker = SpikingTracker(model, runtime_for_path(path, RuntimeConfig(mode="integer")))
+                tracker = bench_tracker(model, "integer", path)
                 figures, boxes = time_tracker(tracker, frames, box, settings.warmup)
                 ious = np.array([iou(a, b) for a, b in zip(boxes, reference_boxes)])
                 figures.update(speed_ratio_vs_reference=figures["fps"] / entry["integer"]["fps"],
