@@ -6,6 +6,11 @@ multiply the score map by a Hanning window, take the argmax, map the box back to
 and clip it. Slot 1 holds the initial template for the whole video; slot 2 is replaced every
 `update_interval` frames by a crop at the predicted box when the score exceeds
 `update_threshold` (paper §3.5: T_u = 25, tau = 0.7).
+
+Beyond OSTrack, by default (`RuntimeConfig.size_lr`, `lost_score`): the box size is damped by
+score and a box scored below `lost_score` is not taken, because a small model's one bad frame
+otherwise becomes the next frame's search region. `update_near` lets a caller that predicts
+the target (the companion's box filter) say where to search.
 """
 
 from __future__ import annotations
@@ -120,6 +125,7 @@ def describe_runtime(config: RuntimeConfig) -> str:
 
 
 def describe_postprocess(config: RuntimeConfig) -> str:
+    """The box post-processing in words, for start-up logs."""
     size = "network size as is" if config.size_lr is None else f"size damped by {config.size_lr:g} x score"
     held = f"box held below score {config.lost_score:g}" if config.lost_score > 0 else "never held"
     return f"{size}, {held}"
