@@ -1,0 +1,26 @@
+"""`make run`'s mission as a user runs it: the shipped spiking model follows the scripted demo
+scenario (turns, stop-and-go, a look-alike beside the target, a bridge) for 120 s and keeps the
+target in view (issue 8's 95%; measured 100% on seeds 0-2)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+def test_demo_model_keeps_the_target_in_view_for_the_whole_mission(tmp_path):
+    report = tmp_path / "report.json"
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--sim", "--scenario", "demo",
+                           "--tracker", "demo", "--seconds", "120", "--no-record", "--report", str(report)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(report.read_text())
+    assert r["end_state"] == "hold", r["safety_events"]
+    assert r["frames"] > 1000
+    assert r["in_view_fraction"] >= 0.95, r
+    assert r["tracker_iou_mean"] > 0.5
+    assert abs(r["distance_error_m"]["mean"]) < 3.0
+    assert "size damped by 0.2 x score, box held below score 0.4" in proc.stderr
