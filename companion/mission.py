@@ -86,6 +86,7 @@ class Mission:
     def __init__(self, link: VehicleLink, source: FrameSource, tracker, camera: CameraModel,
                  cfg: MissionConfig | None = None, gcs=None, recorder=None) -> None:
         self.link, self.source, self.tracker, self.camera = link, source, tracker, camera
+        self._guidable = isinstance(tracker, SearchGuidedTracker)  # the box filter may set its search region
         self.gcs = gcs  # GroundStationInterface: camera-tracking commands and status
         self.recorder = recorder
         self.cfg = cfg or MissionConfig()
@@ -270,8 +271,7 @@ class Mission:
             raw_box, valid, hint = box, box is not None, None
         else:
             with self.lock:
-                hint = self.pipeline.search_box(frame.capture_time) \
-                    if isinstance(self.tracker, SearchGuidedTracker) else None
+                hint = self.pipeline.search_box(frame.capture_time) if self._guidable else None
             result = self.tracker.update(frame.image) if hint is None else self.tracker.update_near(frame.image, hint)
             raw_box, valid, score = result.box, bool(result.valid), float(result.score)
             box = result.box if result.valid else None

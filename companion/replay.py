@@ -102,6 +102,7 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
     recorded_ious: list[float] = []
     tracker_ready = False
     truth_tracker = TruthTracker()
+    guidable = isinstance(tracker, SearchGuidedTracker)  # as the mission decides it
     for ev in tqdm(recording.events, desc="replay", unit="event", disable=not progress, dynamic_ncols=True):
         topic = ev["topic"]
         if topic == "/companion/init":
@@ -133,8 +134,7 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
                         missing += 1
                         raw, score, valid = None, 0.0, False
                     else:
-                        hint = pipeline.search_box(float(ev["capture_time"])) \
-                            if isinstance(tracker, SearchGuidedTracker) else None
+                        hint = pipeline.search_box(float(ev["capture_time"])) if guidable else None
                         out = tracker.update(image) if hint is None else tracker.update_near(image, hint)
                         raw, score, valid = tuple(float(v) for v in out.box), float(out.score), bool(out.valid)
                 if truth_box is not None:

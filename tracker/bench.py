@@ -113,6 +113,12 @@ def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, 
              "peak_rss_mib": rss.peak, "rss_delta_mib": rss.peak - rss.start}, boxes)
 
 
+# Exactness is judged on the network's own boxes: with the default post-processing a clip the
+# model scores low on holds the initial box in every path, and identical held boxes would
+# report a difference of zero whatever the network did.
+EXACTNESS_POSTPROCESS = POSTPROCESS["ostrack"]
+
+
 def bench_tracker(model: STATrack, mode: str, path: str = "reference") -> SpikingTracker:
     """A tracker for the benchmark: `path` in `mode`, boxes as the network gives them."""
     return SpikingTracker(model, runtime_for_path(path, RuntimeConfig(mode=mode, **EXACTNESS_POSTPROCESS)))
@@ -147,10 +153,6 @@ EXACT_MEAN_IOU, EXACT_MIN_IOU = 0.99, 0.9
 
 
 FAST_PATHS = tuple(p for p in PATHS if p != "reference")  # timed against the reference in integer mode
-# Exactness is judged on the network's own boxes: with the default post-processing a clip the
-# model scores low on holds the initial box in every path, and identical held boxes would
-# report a difference of zero whatever the network did.
-EXACTNESS_POSTPROCESS = POSTPROCESS["ostrack"]
 
 
 def best_path(entry: dict) -> dict:

@@ -242,10 +242,16 @@ class SpikingTracker:
         self._frame_shape = (height, width)
 
     def update(self, frame: np.ndarray) -> TrackResult:
-        if self._box is None or self._template1 is None or self._template2 is None:
-            raise TrackerInputError("update() called before init()")
+        self._check_initialised("update")
         start = time.perf_counter()
-        frame = validate_frame(frame)
+        return self._track(validate_frame(frame), start)
+
+    def _check_initialised(self, call: str) -> None:
+        if self._box is None or self._template1 is None or self._template2 is None:
+            raise TrackerInputError(f"{call}() called before init()")
+
+    def _track(self, frame: np.ndarray, start: float) -> TrackResult:
+        """One frame (already validated) searched around `self._box`; `start` times preprocessing."""
         height, width = frame.shape[:2]
         self._frame_index += 1
         search, window = self._crop_tensor(frame, self._box, self.config.search_factor, self.model.config.search_size)
@@ -290,13 +296,13 @@ class SpikingTracker:
     def update_near(self, frame: np.ndarray, box: tuple[float, float, float, float]) -> TrackResult:
         """`update`, searching around `box` (the caller's prediction of the target) instead of the
         previous answer. The template slots are untouched: only where to look changes."""
-        if self._box is None:
-            raise TrackerInputError("update_near() called before init()")
+        self._check_initialised("update_near")
+        start = time.perf_counter()
         frame = validate_frame(frame)
         arr = validate_box(box, frame.shape)
         height, width = frame.shape[:2]
         self._box = clip_box(arr, width, height, margin=min(self.config.clip_margin, arr[2], arr[3]))
-        return self.update(frame)
+        return self._track(frame, start)
 
     @staticmethod
     def _timing(start: float, t_pre: float, t_net: float) -> dict[str, float]:
