@@ -34,6 +34,7 @@ class DatasetSpec:
     count: int = 1000  # synthetic / rendered: number of sequences
     first_seed: int = 0  # synthetic / rendered: seed of the first sequence
     frames: int = 60  # synthetic / rendered: frames per sequence
+    near_distractor: float = 0.0  # synthetic: fraction of sequences with a look-alike beside the target
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from tracker.model import STATrack
 
 from .actor import STATrackActor, finite_or_raise
 from .amim import AdaptiveMIWeight
-from .config import TrainConfig
+from .config import DatasetSpec, TrainConfig
 from .datasets.registry import build_dataset
 from .processing import Processing
 from .sampler import PairDataset, PairSampler, StepBatchSampler
@@ -76,6 +76,12 @@ def git_commit() -> str:
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+
+
+def _data_label(spec: DatasetSpec) -> str:
+    """How a checkpoint's metadata names one training source, e.g. 'synthetic:4000x1.0 near 0.5'."""
+    label = f"{spec.kind}:{spec.root or spec.count}x{spec.weight}"
+    return label + (f" near {spec.near_distractor}" if spec.near_distractor else "")
 
 
 def weights_digest(module: torch.nn.Module) -> str:
@@ -153,7 +159,7 @@ class Trainer:
     # -- checkpoints -------------------------------------------------------------------------
     def _metadata(self) -> dict[str, Any]:
         return {"name": self.model_config.name, "train_config": self.cfg.to_dict(), "seed": self.cfg.seed,
-                "steps": self.step, "data": [f"{d.kind}:{d.root or d.count}x{d.weight}" for d in self.cfg.data.datasets],
+                "steps": self.step, "data": [_data_label(d) for d in self.cfg.data.datasets],
                 "commit": self.commit, "world_size": self.dist.world_size}
 
     def save(self, path: Path) -> Path:

@@ -22,7 +22,8 @@ def build_dataset(spec: DatasetSpec) -> SequenceDataset:
     if spec.kind not in KINDS:
         raise ConfigError(f"unknown dataset kind {spec.kind!r}; known: {', '.join(KINDS)}")
     if spec.kind == "synthetic":
-        return SyntheticDataset(count=spec.count, first_seed=spec.first_seed, frames=spec.frames)
+        return SyntheticDataset(count=spec.count, first_seed=spec.first_seed, frames=spec.frames,
+                                near_distractor=spec.near_distractor)
     if spec.kind == "rendered":
         from .rendered import RenderedDataset  # sim_bridge's world and camera
 

@@ -2,6 +2,10 @@
 background with turns, scale and appearance change, a look-alike distractor, a partial
 occluder, motion blur and sensor noise.
 
+A "near" distractor (training only) shadows the target at one to two and a half target sizes
+and looks like it without being identical: the free distractor rarely enters the search region,
+so without these the network sees few of the side-by-side look-alikes it fails on in flight.
+
 Self-contained until sim_bridge's renderer exists (issue 3 asks to keep it small). The
 trajectory of a sequence is computed up front (cheap); frames are rendered on demand, each
 from its own seed, so frame k of sequence s is the same whoever asks and in whatever order.
@@ -53,6 +57,7 @@ class SyntheticSequence:
     height: int = 240
     distractor: bool = True
     occluder: bool = True
+    near_distractor: bool = False
 
     @cached_property
     def _scene(self) -> dict:
@@ -92,7 +97,23 @@ class SyntheticSequence:
                     velocity[axis] = -velocity[axis]
                     centre[axis] = float(np.clip(centre[axis], half, limit - half))
         scene.update(centres=np.array(centres), sizes=np.array(sizes), distractors=np.array(distractors))
+        if self.near_distractor:
+            self._shadow_target(scene)
         return scene
+
+    def _shadow_target(self, scene: dict) -> None:
+        """Replace the free distractor by a look-alike orbiting close to the target. Its draws come
+        from their own stream, so sequences without one are unchanged."""
+        rng = np.random.default_rng([self.seed, 2])
+        similarity = rng.uniform(0.5, 0.8)
+        scene["distractor_patch"] = cv2.addWeighted(scene["patch"], similarity, _target_patch(rng),
+                                                    1.0 - similarity, 0.0)
+        i = np.arange(self.frames)
+        angle = rng.uniform(0, 2 * np.pi) + rng.choice([-1, 1]) * rng.uniform(0.01, 0.06) * i
+        radius = rng.uniform(1.0, 2.5) + 0.3 * np.sin(rng.uniform(0.05, 0.15) * i)
+        reach = radius * scene["sizes"].mean(axis=1)
+        offset = np.stack([np.cos(angle), np.sin(angle)], axis=1) * reach[:, None]
+        scene["distractors"] = scene["centres"] + offset
 
     @cached_property
     def boxes(self) -> np.ndarray:
@@ -143,16 +164,20 @@ class SyntheticDataset(SequenceDataset):
     name = "synthetic"
 
     def __init__(self, count: int = 1000, first_seed: int = 0, frames: int = 60, width: int = 320,
-                 height: int = 240) -> None:
+                 height: int = 240, near_distractor: float = 0.0) -> None:
         super().__init__(cache_size=64)
         if count < 1 or frames < 2:
             raise ValueError("a synthetic dataset needs count >= 1 and frames >= 2")
-        self.count, self.first_seed = count, first_seed
+        if not 0.0 <= near_distractor <= 1.0:
+            raise ValueError(f"near_distractor is a fraction of sequences in [0, 1], got {near_distractor}")
+        self.count, self.first_seed, self.near_distractor = count, first_seed, near_distractor
         self.frames, self.width, self.height = frames, width, height
         self._sequence = functools.lru_cache(maxsize=64)(self._make_sequence)
 
     def _make_sequence(self, index: int) -> SyntheticSequence:
-        return SyntheticSequence(self.first_seed + index, self.frames, self.width, self.height)
+        seed = self.first_seed + index
+        near = bool(np.random.default_rng([seed, 3]).uniform() < self.near_distractor)
+        return SyntheticSequence(seed, self.frames, self.width, self.height, near_distractor=near)
 
     def __len__(self) -> int:
         return self.count
