@@ -18,10 +18,20 @@ def test_defaults_are_the_papers_recipe():
     assert (cfg.loss.lambda_base, cfg.loss.beta, cfg.loss.eta) == (0.1, 0.05, 10.0)
 
 
-@pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml"])
+@pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml", "demo.yaml",
+                                  "demo_lookalike.yaml"])
 def test_shipped_configs_load(name):
     cfg = load_train_config(CONFIGS / name)
     assert cfg.data.datasets and cfg.optim.batch_size > 0
+
+
+def test_the_look_alike_experiment_differs_from_the_demo_recipe_only_in_its_data():
+    demo, look_alike = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_lookalike.yaml"))
+    assert [d.near_distractor for d in demo.data.datasets] == [0.0, 0.0, 0.0]
+    assert [d.near_distractor for d in look_alike.data.datasets] == [0.5, 0.0, 0.0]
+    assert look_alike.data.datasets[2].weight == 2.5 and demo.data.datasets[2].weight == 1.5
+    assert (demo.optim, demo.loss, demo.seed, demo.model) == (look_alike.optim, look_alike.loss, look_alike.seed,
+                                                              look_alike.model)
 
 
 def test_overrides_reach_nested_and_listed_fields():

@@ -15,11 +15,11 @@ checkpoint_every: 250
 log_every: 25
 data:
   datasets:
-    - {kind: synthetic, count: 4000, first_seed: 1000000, frames: 80, weight: 1.0, near_distractor: 0.5}
+    - {kind: synthetic, count: 4000, first_seed: 1000000, frames: 80, weight: 1.0}
     - {kind: rendered, count: 1500, first_seed: 2000000, frames: 80, weight: 1.5}
     - kind: otb
       root: ../shared/data/sot-train
-      weight: 2.5
+      weight: 1.5
       exclude: [uav123_10fps_boat5, uav123_10fps_car14, uav123_10fps_person11, uavdt_S1606]
   samples_per_epoch: 8000
   max_gap: 40
