@@ -353,7 +353,19 @@ class ArduCopter(Personality):
     def prearm_ok(self, now: float) -> bool:
         return self.ready(now) if self.mode in self.POSITION_MODES else self.gps_ok(now)
 
+    def _finish_boot(self, now: float) -> None:
+        """Boot completion forces STABILIZE once, when the position becomes ready. Every request
+        that depends on readiness runs this first, so a GUIDED accepted at the instant of
+        readiness is not overturned by the watchdog's next tick."""
+        if self.boot_announced or not self.ready(now):
+            return
+        self.boot_announced = True
+        if not self.armed:
+            self.mode = self.STABILIZE
+            self.events.append("boot complete: mode STABILIZE")
+
     def set_mode_from_custom(self, custom_mode: int, now: float) -> int:
+        self._finish_boot(now)
         mode = int(custom_mode)
         if mode not in self.MODES:
             return mav.MAV_RESULT_DENIED
@@ -377,6 +389,7 @@ class ArduCopter(Personality):
         return self.set_mode_from_custom(int(custom_main), now)
 
     def arm_request(self, now: float) -> int:
+        self._finish_boot(now)
         if self.mode not in self.ARMABLE_MODES or not self.prearm_ok(now):
             return mav.MAV_RESULT_FAILED
         self.arm(now)
@@ -403,11 +416,7 @@ class ArduCopter(Personality):
     def watchdog(self, now: float) -> None:
         if not self.ready(now):
             return
-        if not self.boot_announced:
-            self.boot_announced = True
-            if not self.armed:
-                self.mode = self.STABILIZE  # boot completion forces STABILIZE again
-                self.events.append("boot complete: mode STABILIZE")
+        self._finish_boot(now)
         sp = self.setpoint
         if (self.mode == self.GUIDED and self.behaviour == Behaviour.EXTERNAL and sp is not None
                 and sp.position is None and now - self.last_setpoint_time > self.guid_timeout_s):
