@@ -12,8 +12,8 @@ agree bit for bit on those layers. This script rounds a checkpoint's conv and li
 onto that grid and compares, for the original and the grid model, the reference run with the
 same network in channels-last memory (BatchNorm not folded) and with BatchNorm folded
 (`tracker.fast.prepare_fast`): tracked box IoU over the bench clip and the largest score-map
-difference on the reference's own crops, with each one's median FPS. `--save` writes the grid model as a checkpoint, to
-score with `statrack eval --tracker FILE`.
+difference on the reference's own crops, with each one's median FPS. `--save` writes the grid
+model as a checkpoint, to score with `statrack eval --tracker FILE`.
 """
 
 from __future__ import annotations
@@ -86,10 +86,12 @@ def main(argv: list[str] | None = None) -> int:
         results[name] = compare(m, frames, box)
         print(f"{name:26s} reference         {results[name]['reference']['fps']:.1f} FPS")
         for variant, r in list(results[name].items())[1:]:
-            print(f"{name:26s} {variant:17s} {r['fps']:.1f} FPS (x{r['speed_ratio_vs_reference']:.2f}), tracked IoU vs its reference {r['tracked_mean_iou']:.3f} "
-                  f"(min {r['tracked_min_iou']:.3f}), same crops max score diff {r['same_crops_max_score_diff']:.1e}")
+            print(f"{name:26s} {variant:17s} {r['fps']:.1f} FPS (x{r['speed_ratio_vs_reference']:.2f}), "
+                  f"tracked IoU vs its reference {r['tracked_mean_iou']:.3f} (min {r['tracked_min_iou']:.3f}), "
+                  f"same crops max score diff {r['same_crops_max_score_diff']:.1e}")
     if args.save:
-        save_checkpoint(args.save, grid, {**meta, "weights": f"{args.checkpoint} rounded onto the int8 power-of-two grid"})
+        note = f"{args.checkpoint} rounded onto the int8 power-of-two grid"
+        save_checkpoint(args.save, grid, {**meta, "weights": note})
         print(f"wrote {args.save}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))

@@ -72,8 +72,9 @@ class ReplayResult:
 def build_pipeline(config: dict) -> FollowPipeline:
     try:
         mission, camera = config["mission"], config["camera"]
+        filter_cfg = {"guide_tracker": False, **mission["filter"]}  # runs recorded before guidance flew unguided
         return FollowPipeline(CameraModel(**camera), FollowConfig(**mission["follow"]),
-                              SafetyConfig(**mission["safety"]), FilterConfig(**{"guide_tracker": False, **mission["filter"]}))  # older runs flew unguided
+                              SafetyConfig(**mission["safety"]), FilterConfig(**filter_cfg))
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordingError(f"the recording's run config cannot rebuild the pipeline: {exc}") from None
 
