@@ -89,6 +89,9 @@ class OptimConfig:
     cpu_bf16: bool = False  # bf16 autocast on CPU too (AMX/AVX-512 machines: about 2x faster steps)
     max_minutes: float | None = None  # stop cleanly after this much wall time (the steps done are recorded)
     max_steps: int | None = None  # stop early (smoke runs, benchmarks)
+    # train through int8 power-of-two weight rounding (training/grid_qat.py) and export the
+    # rounded model, which tracker.int8 runs exactly on int8 kernels
+    weight_grid: bool = False
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,8 @@ class TrainConfig:
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     seed: int = 0
+    # start from this checkpoint's weights (a fine-tune); the optimizer starts fresh
+    init_from: str | None = None
     output_dir: str = "runs/train"
     checkpoint_every: int = 1000
     log_every: int = 10

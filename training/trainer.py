@@ -25,11 +25,12 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from tracker.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from tracker.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
 from tracker.config import ModelConfig, get_config, load_model_config, named_configs
 from tracker.model import STATrack
 
 from .actor import STATrackActor, finite_or_raise
+from .grid_qat import exported_on_grid, grid_weights
 from .amim import AdaptiveMIWeight
 from .config import DatasetSpec, TrainConfig
 from .datasets.registry import build_dataset
@@ -104,6 +105,9 @@ class Trainer:
         torch.manual_seed(cfg.seed)  # same initial weights on every rank
         self.model_config = resolve_model_config(cfg.model)
         self.model = STATrack(self.model_config)
+        self.init_meta: dict[str, Any] | None = None
+        if cfg.init_from:
+            self._init_from(cfg.init_from)
         self.actor = STATrackActor(self.model, cfg.loss).to(self.device)
         self.mi_weight = AdaptiveMIWeight(cfg.loss)
         self.optimizer = self._optimizer()
@@ -145,6 +149,14 @@ class Trainer:
         return DataLoader(pairs, batch_sampler=batches, num_workers=cfg.data.num_workers,
                           generator=torch.Generator(), pin_memory=self.device.type == "cuda")
 
+    def _init_from(self, path: str) -> None:
+        """Weights (and BatchNorm statistics) of a checkpoint of the same model config."""
+        initial, meta = load_checkpoint(path, expect=self.model_config)
+        self.model.load_state_dict(initial.state_dict())
+        self.init_meta = {"path": path, "steps": meta.get("steps"), "commit": meta.get("commit"),
+                          "data": meta.get("data")}
+        log.info("initialised from %s (%s steps, commit %s)", path, meta.get("steps"), meta.get("commit"))
+
     def _lr_factor(self, step: int) -> float:
         return self.cfg.optim.lr_drop_factor if step >= self.drop_step else 1.0
 
@@ -160,7 +172,8 @@ class Trainer:
     def _metadata(self) -> dict[str, Any]:
         return {"name": self.model_config.name, "train_config": self.cfg.to_dict(), "seed": self.cfg.seed,
                 "steps": self.step, "data": [_data_label(d) for d in self.cfg.data.datasets],
-                "commit": self.commit, "world_size": self.dist.world_size}
+                "commit": self.commit, "world_size": self.dist.world_size,
+                "initialised_from": self.init_meta, "weight_grid": self.cfg.optim.weight_grid}
 
     def save(self, path: Path) -> Path:
         extra = {"step": self.step, "optimizer": self.optimizer.state_dict(), "adw": self.mi_weight.state_dict(),
@@ -237,7 +250,8 @@ class Trainer:
         if not self.dist.main:
             return None
         self.save(self.output / "last.pt")
-        final = save_checkpoint(self.output / "model.pt", self.model, self._metadata())
+        exported = exported_on_grid(self.model) if self.cfg.optim.weight_grid else self.model
+        final = save_checkpoint(self.output / "model.pt", exported, self._metadata())
         log.info("wrote %s (%d steps)", final, self.step)
         return final
 
@@ -253,11 +267,12 @@ class Trainer:
         for group in self.optimizer.param_groups:
             group["lr"] = group["base_lr"] * factor
         batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
-        with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.use_amp):
-            loss, stats = self.train_module(batch, self._mi_weight)
-        finite_or_raise(loss, self.step)
-        self.optimizer.zero_grad(set_to_none=True)
-        self.scaler.scale(loss).backward()
+        with grid_weights(self.model, self.cfg.optim.weight_grid):
+            with torch.autocast(self.device.type, dtype=self.amp_dtype, enabled=self.use_amp):
+                loss, stats = self.train_module(batch, self._mi_weight)
+            finite_or_raise(loss, self.step)
+            self.optimizer.zero_grad(set_to_none=True)
+            self.scaler.scale(loss).backward()
         if self.cfg.optim.grad_clip > 0:
             self.scaler.unscale_(self.optimizer)
             torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.optim.grad_clip)
