@@ -52,6 +52,10 @@ def test_bench_tracker_json_reports_both_modes():
     for path in ("fast-fp32", "fast-bf16"):
         figures = entry["paths"][path]
         assert figures["fps"] > 0 and 0.0 <= figures["mean_iou_vs_reference"] <= 1.0
+    # random weights are put on the int8 grid, so the int8 path runs and equals the reference
+    assert entry["paths"]["int8"]["max_score_diff_vs_reference"] == 0.0
+    assert entry["paths"]["int8"]["min_iou_vs_reference"] == 1.0
+    assert entry["best"]["mean_iou_vs_reference"] >= 0.99
 
 
 def test_demo_writes_report_and_video(tmp_path):

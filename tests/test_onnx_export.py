@@ -91,8 +91,8 @@ def test_companion_default_is_the_fastest_exact_path():
     from tracker.runtime import describe_runtime, fastest_exact_runtime
 
     default = fastest_exact_runtime()
-    # measured: no fast path keeps the trained demo model's 300-frame track exact (see its docstring)
-    assert default.backend == "torch" and default.path == "reference" and default.mode == "integer"
-    assert "reference" in describe_runtime(default) and "fp32" in describe_runtime(default)
+    # auto: int8 on a grid checkpoint, the reference otherwise (tests/test_int8_path.py resolves it)
+    assert default.backend == "torch" and default.path == "auto" and default.mode == "integer"
+    assert "int8" in describe_runtime(default) and "fp32" in describe_runtime(default)
     assert "onnxruntime" in describe_runtime(RuntimeConfig(backend="onnxruntime"))
     assert "bf16" in describe_runtime(RuntimeConfig(path="fast-bf16"))

@@ -19,7 +19,7 @@ def test_defaults_are_the_papers_recipe():
 
 
 @pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml", "demo.yaml",
-                                  "demo_lookalike.yaml"])
+                                  "demo_lookalike.yaml", "demo_grid.yaml"])
 def test_shipped_configs_load(name):
     cfg = load_train_config(CONFIGS / name)
     assert cfg.data.datasets and cfg.optim.batch_size > 0
@@ -62,3 +62,10 @@ def test_missing_and_broken_files(tmp_path):
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_train_config(bad)
     assert LossConfig().statistics_network == "conv"
+
+
+def test_the_grid_fine_tune_starts_from_the_demo_model_with_its_data():
+    demo, grid = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_grid.yaml"))
+    assert grid.init_from == demo.output_dir + "/model.pt" and demo.init_from is None
+    assert grid.optim.weight_grid and not demo.optim.weight_grid
+    assert grid.data == demo.data and grid.model == demo.model

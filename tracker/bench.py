@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from .base import iou
+from .grid import GridError, snap_to_grid_
 from .model import STATrack, build_model
 from .paths import POSTPROCESS
 from .runtime import PATHS, RuntimeConfig, SpikingTracker, runtime_for_path
@@ -159,6 +160,8 @@ def best_path(entry: dict) -> dict:
     """The fastest path whose boxes stay exact to the reference (the reference itself counts)."""
     best = {"path": "reference", "fps": entry["integer"]["fps"], "mean_iou_vs_reference": 1.0}
     for path, figures in entry.get("paths", {}).items():
+        if "skipped" in figures:
+            continue
         exact = figures["mean_iou_vs_reference"] >= EXACT_MEAN_IOU and figures["min_iou_vs_reference"] >= EXACT_MIN_IOU
         if exact and figures["fps"] > best["fps"]:
             best = {"path": path, "fps": figures["fps"], "mean_iou_vs_reference": figures["mean_iou_vs_reference"]}
@@ -222,8 +225,10 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
             model, _ = load_checkpoint(checkpoint)
             weights, name = f"checkpoint {checkpoint}", model.config.name
         else:
-            model = excite_batchnorm(build_model(name), settings.seed + 1)
-            weights = "random, BatchNorm set to fire (excite_batchnorm)"
+            # on the grid, so that the int8 path has the same network as the reference to run
+            model = excite_batchnorm(build_model(name), settings.seed + 1).eval()
+            snap_to_grid_(model, model.config.spike_levels)
+            weights = "random on the int8 grid, BatchNorm set to fire (excite_batchnorm)"
         entry: dict = {"params": model.num_parameters(), "weights": weights,
                        "input": [model.config.template_size, model.config.search_size]}
         reference_boxes, reference_maps, inputs = None, [], []
@@ -244,7 +249,13 @@ def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, 
         if reference_boxes is not None and fast_paths:
             entry["paths"] = {}
             for path in fast_paths:
-                tracker = bench_tracker(model, "integer", path)
+                try:
+                    tracker = bench_tracker(model, "integer", path)
+                except GridError as exc:  # a float checkpoint has no int8 path: say so, time the rest
+                    entry["paths"][path] = {"skipped": str(exc)}
+                    if progress:
+                        print(f"  {name:12s} {path:10s} skipped: {exc}", flush=True)
+                    continue
                 figures, boxes = time_tracker(tracker, frames, box, settings.warmup)
                 ious = np.array([iou(a, b) for a, b in zip(boxes, reference_boxes)])
                 figures.update(speed_ratio_vs_reference=figures["fps"] / entry["integer"]["fps"],

@@ -3,9 +3,10 @@ offer them as choices without importing it."""
 
 from __future__ import annotations
 
-# torch paths: the model as trained, its inference transforms (tracker/fast.py), and those
-# through torch.compile
-COMPUTE_PATHS = ("reference", "fast-fp32", "fast-bf16", "compiled-fp32", "compiled-bf16")
+# torch paths: the model as trained, its inference transforms (tracker/fast.py), those through
+# torch.compile, and the int8 path of grid checkpoints (tracker/int8.py)
+COMPUTE_PATHS = ("reference", "fast-fp32", "fast-bf16", "compiled-fp32", "compiled-bf16", "int8",
+                 "compiled-int8")
 # every path a user can name: the torch ones and the ONNX export on onnxruntime
 PATHS = COMPUTE_PATHS + ("onnxruntime", "onnxruntime-int8")
 

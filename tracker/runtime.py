@@ -36,7 +36,8 @@ IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 SpikeMode = Literal["integer", "spikes"]
-ComputePath = Literal["reference", "fast-fp32", "fast-bf16", "compiled-fp32", "compiled-bf16"]
+ComputePath = Literal["reference", "fast-fp32", "fast-bf16", "compiled-fp32", "compiled-bf16", "int8",
+                      "compiled-int8", "auto"]
 Backend = Literal["torch", "onnxruntime", "onnxruntime-int8"]
 
 
@@ -54,6 +55,10 @@ class RuntimeConfig:
     # compiled-*: the fast model through torch.compile (inductor fuses each neuron's clamp, round
     # and scale and the residual adds into single passes; the convs stay oneDNN calls), so
     # compiled-fp32 gives bit-for-bit the maps of fast-fp32. It compiles when the tracker is built.
+    # int8: the spike-fed convs as oneDNN int8 convs (tracker/int8.py); needs a checkpoint on the
+    # int8 grid (tracker/grid.py) and is then bit for bit the reference; compiled-int8 is it
+    # through torch.compile (BatchNorm and sigmoid kept as ATen calls). auto: int8 where the
+    # model is on the grid, else reference (resolved when the tracker is built).
     path: ComputePath = "reference"
     # torch, or onnxruntime on the ONNX export of the integer-mode network (tracker/onnx_backend.py)
     backend: Backend = "torch"
@@ -71,8 +76,10 @@ class RuntimeConfig:
             raise ValueError(f"size_lr must be in (0, 1] or None, got {self.size_lr}")
         if not 0.0 <= self.lost_score < 1.0:
             raise ValueError(f"lost_score must be in [0, 1), got {self.lost_score}")
-        if self.path not in COMPUTE_PATHS:
-            raise ValueError(f"path must be one of {', '.join(COMPUTE_PATHS)}, got {self.path!r}")
+        if self.path not in COMPUTE_PATHS + ("auto",):
+            raise ValueError(f"path must be auto or one of {', '.join(COMPUTE_PATHS)}, got {self.path!r}")
+        if self.path in ("int8", "compiled-int8") and self.mode != "integer":
+            raise ValueError("the int8 path runs integer mode only (spike mode is the energy-accounting reference)")
         if self.search_factor <= 0 or self.template_factor <= 0:
             raise ValueError("crop factors must be positive")
         if self.update_interval < 1:
@@ -87,15 +94,26 @@ class RuntimeConfig:
 
 
 def fastest_exact_runtime(**overrides) -> RuntimeConfig:
-    """The companion's default: the fastest path whose boxes match the fp32 reference.
+    """The companion's default: the fastest path whose boxes match the fp32 reference, `auto`.
 
-    Measured (`statrack bench tracker --checkpoint tracker/weights/statrack_demo.pt --frames 300
-    --modes integer`, demo model v2): every fast path drifts from the reference over 300 frames
-    (mean IoU 0.84-0.85), and even fed the reference's own crops the folded fp32 network differs
-    by up to 0.05 in score (mean IoU 0.94), because a spike count that flips at a rounding
-    boundary propagates through 116 neuron layers. So the exact path is the reference one;
-    compiled-fp32 (x1.9 here) and onnxruntime (x1.8) are explicit choices (`--path`)."""
-    return RuntimeConfig(**overrides)
+    On float weights every fast path drifts from the reference (demo model v2 over 300 frames:
+    mean IoU 0.84-0.85), because a spike count that flips at a rounding boundary propagates
+    through 116 neuron layers; on a grid checkpoint the int8 path is bit for bit the reference
+    (`statrack bench tracker`). So auto resolves, per model, to int8 on the grid and to the
+    reference otherwise; compiled-fp32 and onnxruntime stay explicit choices (`--path`)."""
+    return RuntimeConfig(**{"path": "auto", **overrides})
+
+
+def resolve_path(model: STATrack, path: str, mode: str = "integer", device: str | torch.device = "cpu") -> str:
+    """`auto` -> int8 when `model` is on the int8 grid, runs in integer mode on the CPU and this
+    torch has the int8 ops; else reference. Any other path is returned as is."""
+    if path != "auto":
+        return path
+    from .grid import is_on_grid
+    from .int8 import int8_available
+
+    usable = mode == "integer" and torch.device(device).type == "cpu" and int8_available()
+    return "int8" if usable and is_on_grid(model, model.config.spike_levels) else "reference"
 
 
 def runtime_for_path(path: str, base: RuntimeConfig | None = None) -> RuntimeConfig:
@@ -103,8 +121,7 @@ def runtime_for_path(path: str, base: RuntimeConfig | None = None) -> RuntimeCon
     `fastest_exact_runtime()`. Raises ValueError for an unknown word or a combination that cannot run."""
     base = base or RuntimeConfig()
     if path == "auto":
-        best = fastest_exact_runtime()
-        return replace(base, backend=best.backend, path=best.path)
+        return replace(base, backend="torch", path="auto")
     if path not in PATHS:
         raise ValueError(f"unknown compute path {path!r}; choose auto or one of {', '.join(PATHS)}")
     if path.startswith("onnxruntime"):
@@ -120,7 +137,11 @@ def describe_runtime(config: RuntimeConfig) -> str:
     precision = {"reference": "fp32 as trained", "fast-fp32": "fp32, BatchNorm folded, channels-last",
                  "fast-bf16": "bf16 compute, BatchNorm folded, channels-last",
                  "compiled-fp32": "fp32, BatchNorm folded, channels-last, torch.compile",
-                 "compiled-bf16": "bf16 compute, BatchNorm folded, channels-last, torch.compile"}[config.path]
+                 "compiled-bf16": "bf16 compute, BatchNorm folded, channels-last, torch.compile",
+                 "int8": "int8 spike-fed convs on the weight grid (oneDNN, exact), fp32 elsewhere, channels-last",
+                 "compiled-int8": "int8 spike-fed convs on the weight grid (oneDNN, exact), fp32 elsewhere, "
+                                  "channels-last, torch.compile",
+                 "auto": "int8 on a grid checkpoint, else fp32 as trained"}[config.path]
     return f"{config.mode} mode on torch, {config.path} path ({precision}); {describe_postprocess(config)}"
 
 
@@ -155,11 +176,19 @@ class SpikingTracker:
         if self.config.backend != "torch" and self.device.type != "cpu":
             raise ValueError(f"the {self.config.backend} backend runs on the CPU; got device {self.device}")
         model = model.to(self.device).eval()
+        if self.config.path == "auto" and isinstance(model, STATrack):
+            self.config = replace(self.config, path=resolve_path(model, "auto", self.config.mode, self.device))
         if self.config.backend != "torch" and isinstance(model, STATrack):
             from .onnx_backend import onnx_network_for
 
             model = onnx_network_for(model, int8=self.config.backend == "onnxruntime-int8")
-        elif self.config.path != "reference":
+        elif self.config.path in ("int8", "compiled-int8"):
+            from .int8 import prepare_int8
+
+            if self.device.type != "cpu":
+                raise ValueError(f"the int8 path runs on the CPU (oneDNN); got device {self.device}")
+            model = prepare_int8(model)
+        elif self.config.path not in ("reference", "auto"):
             from .fast import prepare_fast
 
             model = prepare_fast(model)

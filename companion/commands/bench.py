@@ -13,13 +13,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     what = p.add_subparsers(dest="what", required=True, metavar="WHAT")
     t = what.add_parser("tracker", help="SpikingTracker.update FPS in integer and spike mode")
     t.add_argument("--models", default="statrack,statrack_s", help="comma-separated models")
-    t.add_argument("--checkpoint", help="time this checkpoint instead of random weights")
+    t.add_argument("--checkpoint", help="time this checkpoint instead of random weights (random weights are put "
+                   "on the int8 grid so that the int8 path runs; a float checkpoint skips it)")
     t.add_argument("--frames", type=int, default=30, help="timed frames per mode (after warm-up)")
     t.add_argument("--warmup", type=int, default=5)
     t.add_argument("--modes", default="integer,spikes", help="inference modes timed on the reference path")
     t.add_argument("--paths", help="comma-separated compute paths timed in integer mode against the reference "
-                   "(default: all of fast-fp32, fast-bf16, compiled-fp32, compiled-bf16, onnxruntime, onnxruntime-int8; "
-                   "'' for none)")
+                   "(default: all of fast-fp32, fast-bf16, compiled-fp32, compiled-bf16, int8, onnxruntime, "
+                   "onnxruntime-int8; '' for none)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--json", action="store_true", help="print the JSON report")
     t.add_argument("--out", help="also write the JSON report to this file")

@@ -22,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracker", default="recorded",
                    help="recorded | truth | same | statrack_demo | a checkpoint | opencv-mil ... (default recorded)")
     p.add_argument("--checkpoint", help="weights for a spiking tracker")
-    p.add_argument("--path", choices=list(PATHS),
+    p.add_argument("--path", choices=["auto", *PATHS],
                    help="compute path of a rerun spiking tracker (default: the flight's)")
     p.add_argument("--video", help="write the overlay video here (.mp4)")
     p.add_argument("--plot", help="write the flight plot here (.png)")

@@ -1,10 +1,17 @@
-# Stage 2 of the shipped demo model (issues 8 and 9): the demo.yaml model fine-tuned through
-# the int8 power-of-two weight grid (optim.weight_grid, training/grid_qat.py), so that the
-# exported checkpoint runs bit for bit the same on the fp32 reference path and on the int8
-# path (tracker/int8.py). Same data as demo.yaml; 1,000 steps at lr 1e-4 then 1e-5.
+# Training through the int8 weight grid (issues 8 and 9), measured and NOT shipped: the demo.yaml
+# model fine-tuned with its spike-fed conv weights rounded onto the per-channel power-of-two
+# int8 grid in every step (optim.weight_grid, training/grid_qat.py), so that the exported model
+# runs bit for bit the same on the fp32 reference path and on the int8 path (tracker/int8.py).
+# Same data as demo.yaml; 1,000 steps at lr 1e-4 then 1e-5. The statistics network of the MI
+# loss starts afresh, hence the warm-up.
 #
-#   statrack train --config configs/train/demo.yaml        # stage 1, ~90 min
-#   statrack train --config configs/train/demo_grid.yaml   # stage 2, ~20 min
+#   statrack train --config configs/train/demo.yaml        # the v2 model, 90.5 min
+#   statrack train --config configs/train/demo_grid.yaml   # this fine-tune, ~21 min on idle cores
+#
+# Measured 2026-12-13 (damped post-processing): synthetic 5000-5029 71.3 / 87.4, real validation
+# 37.5 / 58.0 (v2 rounded without fine-tuning: 72.0 / 88.8 and 35.9 / 51.0), but `make run` kept
+# the target in view only 90.8% of frames, so the shipped model is v2 rounded with
+# `statrack export --grid` (README, "The shipped demo model").
 model: statrack_demo
 seed: 9
 init_from: runs/train/demo/model.pt
@@ -34,6 +41,6 @@ optim:
   epochs: 2
   lr_drop_epoch: 1
   grad_clip: 1.0
-  max_minutes: 40
+  max_minutes: 29
   cpu_bf16: true
   weight_grid: true

@@ -1,0 +1,75 @@
+"""One spike-fed conv on the int8 path against fp32, side by side: speed ratio and exactness.
+
+    python benchmarks/bench_int8_conv.py [--repeats 30]
+
+Each shape is a conv of the full STATrack at 128/256 inputs (canvas 256 x 384). Weights are on
+the int8 power-of-two grid (tracker/grid.py), inputs are spike counts 0..4; the fp32 conv sees
+counts / 4 as the reference does. Figures are medians; the int8 output must equal the fp32 one
+bit for bit (max |diff| 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tracker.grid import snap_to_grid_  # noqa: E402
+from tracker.int8 import Int8Conv  # noqa: E402
+
+# (name, in channels, out channels, kernel, stride, groups, input height, input width)
+SHAPES = [  # statrack: widths 48/96/192/240, stem 24
+    ("stage1 SepConv pw 1x1", 24, 48, 1, 1, 1, 128, 192),
+    ("stage1 SepConv dw 7x7", 48, 48, 7, 1, 48, 128, 192),
+    ("stage1 ConvBlock 3x3 C->4C", 24, 96, 3, 1, 1, 128, 192),
+    ("stage2 ConvBlock 3x3 4C->C", 384, 96, 3, 1, 1, 32, 48),
+    ("stage3 attention v 1x1", 192, 768, 1, 1, 1, 16, 24),
+    ("head 3x3", 240, 256, 3, 1, 1, 16, 16),
+]
+
+
+def median_ms(fn, repeats: int) -> float:
+    for _ in range(3):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(times))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=30)
+    args = parser.parse_args(argv)
+    gen = torch.Generator().manual_seed(0)
+    print(f"{'conv':26s} {'fp32 ms':>9s} {'int8 ms':>9s} {'ratio':>7s}  max|diff|")
+    ratios = []
+    for name, cin, cout, k, stride, groups, h, w in SHAPES:
+        conv = torch.nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, groups=groups, bias=False)
+        conv.spike_input = True
+        snap_to_grid_(torch.nn.Sequential(conv), 4)
+        counts = torch.randint(0, 5, (1, cin, h, w), generator=gen)
+        spikes = counts.float() / 4
+        fast = Int8Conv(conv, 4, [1, cin, h, w])
+        counts_u8 = counts.to(torch.uint8).contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            diff = float((fast(counts_u8) - conv(spikes)).abs().max())
+            fp32 = median_ms(lambda: conv(spikes), args.repeats)
+            int8 = median_ms(lambda: fast(counts_u8), args.repeats)
+        ratios.append(fp32 / int8)
+        print(f"{name:26s} {fp32:9.3f} {int8:9.3f} {fp32 / int8:6.1f}x  {diff:.1e}")
+    print(f"median speed ratio int8 / fp32: {np.median(ratios):.1f}x ({torch.get_num_threads()} threads)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

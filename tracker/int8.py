@@ -1,0 +1,319 @@
+"""The int8 path: every spike-fed conv of a grid checkpoint (`tracker.grid`) as a oneDNN int8
+convolution (uint8 spike counts x int8 weight codes, int32 sums, fp32 out), bit for bit the
+fp32 reference's results.
+
+Why it is exact: on the grid, the reference's fp32 sum k/T * q * 2^e + bias is an exact
+multiple of the unit 2^e / T, and oneDNN's output acc_int32 * (1/T * 2^e) + bias is that same
+number (both scales are powers of two). Everything that is not such a sum runs exactly as the
+reference runs it: the stem conv (RGB input) and the head's last 1x1 convs (BatchNorm input)
+stay fp32 on contiguous tensors, BatchNorm stays a separate `F.batch_norm` (which gives the
+same bits in channels-last and contiguous memory, checked in tests/test_int8_path.py), the
+attention products Q·(Kᵀ·V) of spike tensors are exact in fp32 whatever the kernel (multiples
+of 1/16 and 1/64, far below 2^24 units at these token counts), and the sigmoids run on
+contiguous maps like the reference's.
+
+Under torch.compile (the compiled-int8 path) inductor fuses the neuron passes and residual adds,
+which are exact float ops, but would replace BatchNorm, sigmoid and the float convs with its own
+arithmetic; those run as opaque custom ops (`statrack::*`) that call the same ATen kernels.
+
+Why it is fast: AMX / VNNI int8 units do the convs; on this 2-core Xeon a 3x3 conv of the full
+model runs an order of magnitude faster than in fp32 (`benchmarks/bench_int8_conv.py`).
+Activations stay in channels-last memory, the layout oneDNN's int8 kernels want.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from .backbone import DownSampling, SpikeLinearAttention, SpikeMLP
+from .grid import GridError, grid_codes, is_on_grid, snap_to_grid_, spike_fed_convs
+from .model import STATrack
+from .spiking import SpikeConv
+
+CHANNELS_LAST = torch.channels_last
+
+
+def int8_available() -> bool:
+    """True when this torch build has oneDNN's int8 convolution ops (x86 CPUs with mkldnn)."""
+    try:
+        return torch.backends.mkldnn.is_available() and hasattr(torch.ops.onednn, "qconv2d_pointwise")
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def spike_counts(x: Tensor, levels: int) -> Tensor:
+    """The neuron's integer output round(clip(x, 0, T)) (half up, as `MultiSpike`) as uint8 in
+    channels-last memory: what the int8 convs read. The reference emits the same count / T.
+
+    floor(clip(x, 0, T) + 0.5) == trunc(clip(x + 0.5, 0, T + 0.5)): the same rounded sum x + 0.5
+    on [0, T], and the float -> uint8 cast truncates; one pass fewer than the reference's."""
+    counts = (x + 0.5).clamp_(0.0, levels + 0.5)
+    return counts.to(torch.uint8).contiguous(memory_format=CHANNELS_LAST)
+
+
+@torch.library.custom_op("statrack::batch_norm_eval", mutates_args=())
+def _batch_norm_op(x: Tensor, mean: Tensor, var: Tensor, weight: Tensor, bias: Tensor, eps: float) -> Tensor:
+    # channels-last, whatever strides inductor chose: ATen's kernel for other strides rounds differently
+    x = x.contiguous(memory_format=CHANNELS_LAST)
+    return F.batch_norm(x, mean, var, weight, bias, False, 0.0, eps)
+
+
+@_batch_norm_op.register_fake
+def _(x: Tensor, mean: Tensor, var: Tensor, weight: Tensor, bias: Tensor, eps: float) -> Tensor:
+    return torch.empty_like(x, memory_format=CHANNELS_LAST)
+
+
+@torch.library.custom_op("statrack::sigmoid", mutates_args=())
+def _sigmoid_op(x: Tensor) -> Tensor:
+    return torch.sigmoid(x)
+
+
+@_sigmoid_op.register_fake
+def _(x: Tensor) -> Tensor:
+    return torch.empty_like(x)
+
+
+@torch.library.custom_op("statrack::conv2d_float", mutates_args=())
+def _conv2d_op(x: Tensor, weight: Tensor, bias: Tensor | None, stride: list[int], padding: list[int],
+               dilation: list[int], groups: int) -> Tensor:
+    return F.conv2d(x, weight, bias, stride, padding, dilation, groups)
+
+
+@_conv2d_op.register_fake
+def _(x: Tensor, weight: Tensor, bias: Tensor | None, stride: list[int], padding: list[int],
+      dilation: list[int], groups: int) -> Tensor:
+    h = (x.shape[2] + 2 * padding[0] - dilation[0] * (weight.shape[2] - 1) - 1) // stride[0] + 1
+    w = (x.shape[3] + 2 * padding[1] - dilation[1] * (weight.shape[3] - 1) - 1) // stride[1] + 1
+    return x.new_empty(x.shape[0], weight.shape[0], h, w)
+
+
+def float_conv(x: Tensor, conv: nn.Conv2d) -> Tensor:
+    """`conv` on a real-valued contiguous input as the reference runs it; opaque under
+    torch.compile, whose own conv lowering (prepacked weights) sums in another order."""
+    if torch.compiler.is_compiling():
+        return _conv2d_op(x, conv.weight, conv.bias, list(conv.stride), list(conv.padding),
+                          list(conv.dilation), int(conv.groups))
+    return conv(x)
+
+
+def batch_norm(x: Tensor, bn: nn.modules.batchnorm._BatchNorm) -> Tensor:
+    """Eval-mode BatchNorm with `bn`'s statistics on any rank (a BatchNorm1d applied to 4-D
+    channels-last maps gives the bits the reference's 3-D contiguous call gives).
+
+    Under torch.compile it is an opaque op: inductor would otherwise decompose it into its own
+    arithmetic, which differs from ATen's in the last bit and flips spike counts."""
+    args = (x, bn.running_mean, bn.running_var, bn.weight, bn.bias)
+    if torch.compiler.is_compiling():
+        return _batch_norm_op(*args, float(bn.eps))
+    return F.batch_norm(*args, False, 0.0, bn.eps)
+
+
+def sigmoid(x: Tensor) -> Tensor:
+    """torch.sigmoid, opaque under torch.compile for the same reason as `batch_norm`."""
+    return _sigmoid_op(x) if torch.compiler.is_compiling() else torch.sigmoid(x)
+
+
+class Int8Conv(nn.Module):
+    """A grid conv (2-D, or 1-D with kernel 1 run as 1x1) on uint8 spike counts, fp32 out."""
+
+    def __init__(self, conv: nn.Module, levels: int, input_shape: list[int] | None = None) -> None:
+        """`input_shape` [B, C, H, W] lets oneDNN pack the weights for the shape it will see
+        (measured: a 3x3 conv 3.4x faster than with a shape-agnostic packing)."""
+        super().__init__()
+        codes, step, _ = grid_codes(conv, levels)
+        if codes.dim() == 3:
+            if codes.shape[-1] != 1 or conv.stride != (1,) or conv.padding != (0,):
+                raise GridError("the int8 path runs 1-D convs of kernel 1 only")
+            codes = codes.unsqueeze(-1)
+            stride, padding, dilation = [1, 1], [0, 0], [1, 1]
+        else:
+            stride, padding, dilation = list(conv.stride), list(conv.padding), list(conv.dilation)
+        self.params = (stride, padding, dilation, int(conv.groups))
+        self.x_scale = 1.0 / levels
+        self.register_buffer("w_scale", step.contiguous())
+        self.register_buffer("w_zero_point", torch.zeros(step.numel(), dtype=torch.int64))
+        bias = conv.bias.detach().float().clone() if conv.bias is not None else None
+        self.register_buffer("bias", bias)
+        self.register_buffer("packed", torch.ops.onednn.qconv_prepack(
+            codes, step, self.x_scale, 0, stride, padding, dilation, int(conv.groups), input_shape))
+
+    def forward(self, counts: Tensor) -> Tensor:
+        stride, padding, dilation, groups = self.params
+        return torch.ops.onednn.qconv2d_pointwise(
+            counts, self.x_scale, 0, self.packed, self.w_scale, self.w_zero_point, self.bias,
+            stride, padding, dilation, groups, 1.0, 0, torch.float32, "none", [], "")
+
+
+class Int8SpikeConv(nn.Module):
+    """`SpikeConv` (neuron -> conv) on the int8 path."""
+
+    def __init__(self, spike_conv: SpikeConv, shapes: dict[nn.Module, list[int]]) -> None:
+        super().__init__()
+        self.levels = spike_conv.levels
+        self.conv = Int8Conv(spike_conv.conv, self.levels, shapes.get(spike_conv.conv))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.conv(spike_counts(x, self.levels))
+
+
+class Int8SpikeMLP(nn.Module):
+    """`SpikeMLP` as 1x1 int8 convs on the 4-D map (the reference flattens tokens to 1-D)."""
+
+    def __init__(self, mlp: SpikeMLP, shapes: dict[nn.Module, list[int]]) -> None:
+        super().__init__()
+        self.levels = mlp.fc1.levels
+        self.fc1 = Int8Conv(mlp.fc1.conv, self.levels, shapes.get(mlp.fc1.conv))
+        self.fc2 = Int8Conv(mlp.fc2.conv, self.levels, shapes.get(mlp.fc2.conv))
+        self.bn1, self.bn2 = mlp.bn1, mlp.bn2
+
+    def forward(self, x: Tensor) -> Tensor:
+        t = batch_norm(self.fc1(spike_counts(x, self.levels)), self.bn1)
+        return batch_norm(self.fc2(spike_counts(t, self.levels)), self.bn2)
+
+
+class Int8SpikeLinearAttention(nn.Module):
+    """`SpikeLinearAttention` with int8 Q/K/V/projection convs; heads taken as views of the
+    channels-last maps instead of copies."""
+
+    def __init__(self, attn: SpikeLinearAttention, shapes: dict[nn.Module, list[int]]) -> None:
+        super().__init__()
+        self.levels, self.num_heads, self.scale = attn.levels, attn.num_heads, attn.scale
+        for name in ("q", "k", "v", "proj"):
+            conv = getattr(attn, f"{name}_conv")
+            setattr(self, f"{name}_conv", Int8Conv(conv, self.levels, shapes.get(conv)))
+            setattr(self, f"{name}_bn", getattr(attn, f"{name}_bn"))
+        self.q_spike, self.k_spike, self.v_spike = attn.q_spike, attn.k_spike, attn.v_spike
+
+    def _heads(self, t: Tensor) -> Tensor:
+        """[B, C', H, W] channels-last -> [B, heads, N, C'/heads] (a view)."""
+        b, c, h, w = t.shape
+        return t.permute(0, 2, 3, 1).reshape(b, h * w, self.num_heads, c // self.num_heads).transpose(1, 2)
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, _, h, w = x.shape
+        s = spike_counts(x, self.levels)
+        q = self._heads(self.q_spike(batch_norm(self.q_conv(s), self.q_bn)))
+        k = self._heads(self.k_spike(batch_norm(self.k_conv(s), self.k_bn)))
+        v = self._heads(self.v_spike(batch_norm(self.v_conv(s), self.v_bn)))
+        out = (q @ (k.transpose(-1, -2) @ v)) * self.scale  # [B, heads, N, 4C/heads], exact
+        out = out.transpose(1, 2).reshape(b, h, w, -1).permute(0, 3, 1, 2)  # [B, 4C, H, W] channels-last
+        return batch_norm(self.proj_conv(spike_counts(out, self.levels)), self.proj_bn)
+
+
+class AtenBatchNorm(nn.Module):
+    """A BatchNorm layer of the blocks the int8 path keeps (SepConv, ConvBlock, DownSampling,
+    the head's conv layers), run through `batch_norm` so that torch.compile keeps ATen's bits."""
+
+    def __init__(self, bn: nn.modules.batchnorm._BatchNorm) -> None:
+        super().__init__()
+        self.bn = bn
+
+    def forward(self, x: Tensor) -> Tensor:
+        return batch_norm(x, self.bn)
+
+
+class Int8CenterHead(nn.Module):
+    """`CenterHead.forward` with ATen's sigmoid kept under torch.compile; the branches are the
+    head's own (their spike-fed convs already replaced)."""
+
+    def __init__(self, head: nn.Module) -> None:
+        super().__init__()
+        self.score_branch, self.offset_branch, self.size_branch = head.score_branch, head.offset_branch, head.size_branch
+
+    def forward(self, feat: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        score = sigmoid(self.score_branch(feat)).clamp(1e-4, 1 - 1e-4)
+        size = sigmoid(self.size_branch(feat)).clamp(1e-4, 1 - 1e-4)
+        return score, size, self.offset_branch(feat)
+
+
+class Int8Stem(nn.Module):
+    """The stem (RGB conv -> BN) run as the reference runs it, its output handed on in
+    channels-last memory."""
+
+    def __init__(self, stem: DownSampling) -> None:
+        super().__init__()
+        self.conv, self.bn = stem.conv, stem.bn
+
+    def forward(self, x: Tensor) -> Tensor:
+        return batch_norm(float_conv(x.contiguous(), self.conv), self.bn).contiguous(memory_format=CHANNELS_LAST)
+
+
+class ContiguousInput(nn.Module):
+    """Runs a float conv the grid does not cover (the head's last 1x1 convs, on BatchNorm
+    output) on contiguous memory, so that it gives the reference's bits."""
+
+    def __init__(self, conv: nn.Conv2d) -> None:
+        super().__init__()
+        self.conv = conv
+
+    def forward(self, x: Tensor) -> Tensor:
+        return float_conv(x.contiguous(), self.conv)
+
+
+def _replacement(child: nn.Module, shapes: dict[nn.Module, list[int]]) -> nn.Module | None:
+    """The int8 module that stands in for `child`, or None to look inside it."""
+    if isinstance(child, SpikeLinearAttention):
+        return Int8SpikeLinearAttention(child, shapes)
+    if isinstance(child, SpikeMLP):
+        return Int8SpikeMLP(child, shapes)
+    if isinstance(child, SpikeConv):
+        return Int8SpikeConv(child, shapes)
+    if isinstance(child, DownSampling) and not isinstance(child.conv, SpikeConv):
+        return Int8Stem(child)
+    if isinstance(child, nn.modules.batchnorm._BatchNorm):
+        return AtenBatchNorm(child)
+    return None
+
+
+def prepare_int8(model: STATrack, snap: bool = False) -> STATrack:
+    """A copy of `model` (eval mode, integer mode) on the int8 path.
+
+    The model must be on the grid (a checkpoint trained with `optim.weight_grid`); `snap=True`
+    rounds a copy onto it first, which changes the weights (use it for benchmarks on random
+    weights, not to run a trained model). Raises GridError for a model off the grid."""
+    if not int8_available():
+        raise GridError("this torch build has no oneDNN int8 convolution (torch.ops.onednn.qconv2d_pointwise)")
+    levels = model.config.spike_levels
+    source = snap_to_grid_(copy.deepcopy(model), levels) if snap else model
+    if not is_on_grid(source, levels):
+        raise GridError("the int8 path needs weights on the int8 grid: train with optim.weight_grid "
+                        "(configs/train/demo_grid.yaml) or run the reference path")
+    fast = copy.deepcopy(source).eval().set_spike_mode(False)
+    _swap_all(fast, _conv_input_shapes(fast))
+    for branch in (fast.head.score_branch, fast.head.offset_branch, fast.head.size_branch):
+        last = str(len(branch) - 1)
+        branch._modules[last] = ContiguousInput(branch._modules[last])
+    fast.head = Int8CenterHead(fast.head)
+    return fast
+
+
+def _conv_input_shapes(model: STATrack) -> dict[nn.Module, list[int]]:
+    """The input shape (4-D, batch 1) of every spike-fed conv at the model's inference sizes."""
+    shapes: dict[nn.Module, list[int]] = {}
+
+    def hook(module: nn.Module, inputs: tuple[Tensor, ...]) -> None:
+        shape = list(inputs[0].shape)
+        shapes[module] = shape + [1] if len(shape) == 3 else shape
+
+    handles = [conv.register_forward_pre_hook(hook) for _, conv in spike_fed_convs(model)]
+    t = model.config.template_size
+    try:
+        with torch.inference_mode():
+            model(*(torch.zeros(1, 3, s, s) for s in (t, t, 2 * t)))
+    finally:
+        for handle in handles:
+            handle.remove()
+    return shapes
+
+
+def _swap_all(module: nn.Module, shapes: dict[nn.Module, list[int]]) -> None:
+    for name, child in list(module._modules.items()):
+        replacement = _replacement(child, shapes)
+        if replacement is not None:
+            module._modules[name] = replacement
+        else:
+            _swap_all(child, shapes)
