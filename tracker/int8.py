@@ -50,9 +50,12 @@ def spike_counts(x: Tensor, levels: int) -> Tensor:
     channels-last memory: what the int8 convs read. The reference emits the same count / T.
 
     floor(clip(x, 0, T) + 0.5) == trunc(clip(x + 0.5, 0, T + 0.5)): the same rounded sum x + 0.5
-    on [0, T], and the float -> uint8 cast truncates; one pass fewer than the reference's."""
+    on [0, T], and the float -> uint8 cast truncates; one pass fewer than the reference's. The
+    cast is a copy_ into a channels-last uint8 tensor: `.to(torch.uint8)` of a channels-last
+    tensor measured 2x slower, and copy_ also converts a contiguous input in the same pass."""
     counts = (x + 0.5).clamp_(0.0, levels + 0.5)
-    return counts.to(torch.uint8).contiguous(memory_format=CHANNELS_LAST)
+    out = torch.empty(counts.shape, dtype=torch.uint8, memory_format=CHANNELS_LAST)
+    return out.copy_(counts)
 
 
 @torch.library.custom_op("statrack::batch_norm_eval", mutates_args=())
