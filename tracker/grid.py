@@ -77,8 +77,8 @@ def snap_to_grid_(model: nn.Module, levels: int) -> nn.Module:
     for _, conv in spike_fed_convs(model):
         conv.weight.copy_(snap_weight(conv.weight))
         if conv.bias is not None:
-            unit = grid_step(conv.weight) / levels
-            conv.bias.copy_(torch.round(conv.bias / unit.to(conv.bias.dtype)) * unit.to(conv.bias.dtype))
+            unit = (grid_step(conv.weight) / levels).to(conv.bias.dtype)
+            conv.bias.copy_(torch.round(conv.bias / unit) * unit)
     return model
 
 

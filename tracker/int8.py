@@ -275,17 +275,19 @@ def _replacement(child: nn.Module, shapes: dict[nn.Module, list[int]]) -> nn.Mod
 def prepare_int8(model: STATrack, snap: bool = False) -> STATrack:
     """A copy of `model` (eval mode, integer mode) on the int8 path.
 
-    The model must be on the grid (a checkpoint trained with `optim.weight_grid`); `snap=True`
-    rounds a copy onto it first, which changes the weights (use it for benchmarks on random
-    weights, not to run a trained model). Raises GridError for a model off the grid."""
+    The model must be on the grid (`statrack export --grid`, or training with
+    `optim.weight_grid`); `snap=True` rounds the copy onto it first, which changes the weights
+    (for benchmarks on random weights, not to run a trained model). Raises GridError for a model
+    off the grid."""
     if not int8_available():
         raise GridError("this torch build has no oneDNN int8 convolution (torch.ops.onednn.qconv2d_pointwise)")
     levels = model.config.spike_levels
-    source = snap_to_grid_(copy.deepcopy(model), levels) if snap else model
-    if not is_on_grid(source, levels):
-        raise GridError("the int8 path needs weights on the int8 grid: train with optim.weight_grid "
-                        "(configs/train/demo_grid.yaml) or run the reference path")
-    fast = copy.deepcopy(source).eval().set_spike_mode(False)
+    fast = copy.deepcopy(model).eval().set_spike_mode(False)
+    if snap:
+        snap_to_grid_(fast, levels)
+    if not is_on_grid(fast, levels):
+        raise GridError("the int8 path needs weights on the int8 grid: round the checkpoint with "
+                        "`statrack export --grid`, train with optim.weight_grid, or run the reference path")
     _swap_all(fast, _conv_input_shapes(fast))
     for branch in (fast.head.score_branch, fast.head.offset_branch, fast.head.size_branch):
         last = str(len(branch) - 1)

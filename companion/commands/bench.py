@@ -19,8 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--warmup", type=int, default=5)
     t.add_argument("--modes", default="integer,spikes", help="inference modes timed on the reference path")
     t.add_argument("--paths", help="comma-separated compute paths timed in integer mode against the reference "
-                   "(default: all of fast-fp32, fast-bf16, compiled-fp32, compiled-bf16, int8, onnxruntime, "
-                   "onnxruntime-int8; '' for none)")
+                   "(default: all of fast-fp32, fast-bf16, compiled-fp32, compiled-bf16, int8, compiled-int8, "
+                   "onnxruntime, onnxruntime-int8; '' for none)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--json", action="store_true", help="print the JSON report")
     t.add_argument("--out", help="also write the JSON report to this file")
