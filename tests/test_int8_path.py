@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from tracker.base import iou
 from tracker.bench import BenchSettings, bench_tracker, excite_batchnorm, moving_frames, time_tracker
 from tracker.grid import GridError, grid_codes, is_on_grid, snap_to_grid_, spike_fed_convs
-from tracker.int8 import Int8Conv, int8_available, prepare_int8, spike_counts
+from tracker.int8 import Int8Conv, Int8ConvBnCounts, Int8CountConv, int8_available, prepare_int8, spike_counts
 from tracker.model import build_model
 from tracker.runtime import RuntimeConfig, SpikingTracker, describe_runtime, fastest_exact_runtime
 
@@ -96,7 +96,9 @@ def test_int8_model_maps_are_bit_for_bit_the_reference(name):
     model = grid_model(name)
     fast = prepare_int8(model)
     assert not list(spike_fed_convs(fast)), "every spike-fed conv was replaced"
-    assert sum(isinstance(m, Int8Conv) for m in fast.modules()) == len(spike_fed_convs(model))
+    assert sum(isinstance(m, (Int8Conv, Int8CountConv)) for m in fast.modules()) == len(spike_fed_convs(model))
+    fused = [m.fused for m in fast.modules() if isinstance(m, Int8ConvBnCounts)]
+    assert len(fused) > len(spike_fed_convs(model)) // 3 and all(fused), "inner layers write counts directly"
     with torch.inference_mode():
         for seed in (5, 6):
             a, b = model(*crops(model, seed)), fast(*crops(model, seed))

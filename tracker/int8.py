@@ -24,15 +24,20 @@ Activations stay in channels-last memory, the layout oneDNN's int8 kernels want.
 from __future__ import annotations
 
 import copy
+import logging
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .backbone import DownSampling, SpikeLinearAttention, SpikeMLP
+from .backbone import ConvBlock, DownSampling, SepConv, SpikeLinearAttention, SpikeMLP
 from .grid import GridError, grid_codes, is_on_grid, snap_to_grid_, spike_fed_convs
+from .head import CenterHead
 from .model import STATrack
+from .spike_thresholds import CountLine, fit_count_line
 from .spiking import SpikeConv
+
+log = logging.getLogger(__name__)
 
 CHANNELS_LAST = torch.channels_last
 
@@ -120,6 +125,20 @@ def sigmoid(x: Tensor) -> Tensor:
     return _sigmoid_op(x) if torch.compiler.is_compiling() else torch.sigmoid(x)
 
 
+def _pack(codes: Tensor, w_scale: Tensor, x_scale: float, params: tuple, input_shape: list[int] | None) -> Tensor:
+    stride, padding, dilation, groups = params
+    return torch.ops.onednn.qconv_prepack(codes, w_scale, x_scale, 0, stride, padding, dilation, groups, input_shape)
+
+
+def _conv_params(conv: nn.Module, codes: Tensor) -> tuple[Tensor, tuple]:
+    """(4-D codes, (stride, padding, dilation, groups)): a 1-D conv of kernel 1 runs as 1x1."""
+    if codes.dim() == 3:
+        if codes.shape[-1] != 1 or conv.stride != (1,) or conv.padding != (0,):
+            raise GridError("the int8 path runs 1-D convs of kernel 1 only")
+        return codes.unsqueeze(-1), ([1, 1], [0, 0], [1, 1], int(conv.groups))
+    return codes, (list(conv.stride), list(conv.padding), list(conv.dilation), int(conv.groups))
+
+
 class Int8Conv(nn.Module):
     """A grid conv (2-D, or 1-D with kernel 1 run as 1x1) on uint8 spike counts, fp32 out."""
 
@@ -128,27 +147,70 @@ class Int8Conv(nn.Module):
         (measured: a 3x3 conv 3.4x faster than with a shape-agnostic packing)."""
         super().__init__()
         codes, step, _ = grid_codes(conv, levels)
-        if codes.dim() == 3:
-            if codes.shape[-1] != 1 or conv.stride != (1,) or conv.padding != (0,):
-                raise GridError("the int8 path runs 1-D convs of kernel 1 only")
-            codes = codes.unsqueeze(-1)
-            stride, padding, dilation = [1, 1], [0, 0], [1, 1]
-        else:
-            stride, padding, dilation = list(conv.stride), list(conv.padding), list(conv.dilation)
-        self.params = (stride, padding, dilation, int(conv.groups))
+        codes, self.params = _conv_params(conv, codes)
         self.x_scale = 1.0 / levels
         self.register_buffer("w_scale", step.contiguous())
         self.register_buffer("w_zero_point", torch.zeros(step.numel(), dtype=torch.int64))
         bias = conv.bias.detach().float().clone() if conv.bias is not None else None
         self.register_buffer("bias", bias)
-        self.register_buffer("packed", torch.ops.onednn.qconv_prepack(
-            codes, step, self.x_scale, 0, stride, padding, dilation, int(conv.groups), input_shape))
+        self.register_buffer("packed", _pack(codes, step, self.x_scale, self.params, input_shape))
 
     def forward(self, counts: Tensor) -> Tensor:
         stride, padding, dilation, groups = self.params
         return torch.ops.onednn.qconv2d_pointwise(
             counts, self.x_scale, 0, self.packed, self.w_scale, self.w_zero_point, self.bias,
             stride, padding, dilation, groups, 1.0, 0, torch.float32, "none", [], "")
+
+
+class Int8CountConv(nn.Module):
+    """conv -> BatchNorm -> neuron in one oneDNN int8 conv that writes the next layer's uint8
+    spike counts (`tracker.spike_thresholds`): rne(clip(acc * S + B, 0, T)) with S, B fitted
+    to the reference's per-channel thresholds. No fp32 map, BatchNorm or neuron pass."""
+
+    def __init__(self, conv: nn.Module, line: CountLine, levels: int, input_shape: list[int] | None) -> None:
+        super().__init__()
+        codes, self.params = _conv_params(conv, line.codes)
+        self.x_scale = 1.0 / levels
+        self.clip = [0.0, float(levels)]
+        w_scale = (line.slope * levels).contiguous()  # oneDNN's scale is x_scale * w_scale = S
+        self.register_buffer("w_scale", w_scale)
+        self.register_buffer("w_zero_point", torch.zeros(w_scale.numel(), dtype=torch.int64))
+        self.register_buffer("offset", line.offset.contiguous())
+        self.register_buffer("packed", _pack(codes, w_scale, self.x_scale, self.params, input_shape))
+
+    def forward(self, counts: Tensor) -> Tensor:
+        stride, padding, dilation, groups = self.params
+        return torch.ops.onednn.qconv2d_pointwise(
+            counts, self.x_scale, 0, self.packed, self.w_scale, self.w_zero_point, self.offset,
+            stride, padding, dilation, groups, 1.0, 0, torch.uint8, "hardtanh", self.clip, "")
+
+
+class Int8ConvBnCounts(nn.Module):
+    """uint8 counts -> spike-fed conv -> BatchNorm -> neuron -> uint8 counts: one fused int8 conv
+    where a safe line exists (nearly always), else the int8 conv, ATen's BatchNorm and the neuron."""
+
+    def __init__(self, conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, levels: int,
+                 input_shape: list[int] | None) -> None:
+        super().__init__()
+        self.levels = levels
+        line = fit_count_line(conv, bn, levels)
+        self.fused = line is not None
+        if line is not None:
+            self.conv: nn.Module = Int8CountConv(conv, line, levels, input_shape)
+        else:
+            log.debug("int8 path: %s runs unfused (no fp32 threshold line with a safe margin)", conv)
+            self.conv = Int8Conv(conv, levels, input_shape)
+            self.bn = bn
+
+    def forward(self, counts: Tensor) -> Tensor:
+        if self.fused:
+            return self.conv(counts)
+        return spike_counts(batch_norm(self.conv(counts), self.bn), self.levels)
+
+
+def counts_to_spikes(counts: Tensor, levels: int) -> Tensor:
+    """uint8 counts -> the reference neuron's fp32 output count / T (exact)."""
+    return counts.to(torch.float32).mul_(1.0 / levels) if levels & (levels - 1) == 0 else counts.to(torch.float32) / levels
 
 
 class Int8SpikeConv(nn.Module):
@@ -163,45 +225,75 @@ class Int8SpikeConv(nn.Module):
         return self.conv(spike_counts(x, self.levels))
 
 
+class Int8SepConv(nn.Module):
+    """`SepConv`: pw1 and the depthwise conv write spike counts directly; pw2 -> bn3 in fp32."""
+
+    def __init__(self, sep: SepConv, shapes: dict[nn.Module, list[int]]) -> None:
+        super().__init__()
+        self.levels = sep.pw1.levels
+        self.pw1 = Int8ConvBnCounts(sep.pw1.conv, sep.bn1, self.levels, shapes.get(sep.pw1.conv))
+        self.dw = Int8ConvBnCounts(sep.dw.conv, sep.bn2, self.levels, shapes.get(sep.dw.conv))
+        self.pw2 = Int8Conv(sep.pw2.conv, self.levels, shapes.get(sep.pw2.conv))
+        self.bn3 = sep.bn3
+
+    def forward(self, x: Tensor) -> Tensor:
+        return batch_norm(self.pw2(self.dw(self.pw1(spike_counts(x, self.levels)))), self.bn3)
+
+
+class Int8ConvBlock(nn.Module):
+    """`ConvBlock`: x + SepConv(x), then x + BN(conv2(counts of conv1 -> BN -> neuron))."""
+
+    def __init__(self, block: ConvBlock, shapes: dict[nn.Module, list[int]]) -> None:
+        super().__init__()
+        self.levels = block.conv1.levels
+        self.sep = Int8SepConv(block.sep, shapes)
+        self.conv1 = Int8ConvBnCounts(block.conv1.conv, block.bn1, self.levels, shapes.get(block.conv1.conv))
+        self.conv2 = Int8Conv(block.conv2.conv, self.levels, shapes.get(block.conv2.conv))
+        self.bn2 = block.bn2
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = x + self.sep(x)
+        return x + batch_norm(self.conv2(self.conv1(spike_counts(x, self.levels))), self.bn2)
+
+
 class Int8SpikeMLP(nn.Module):
-    """`SpikeMLP` as 1x1 int8 convs on the 4-D map (the reference flattens tokens to 1-D)."""
+    """`SpikeMLP` as 1x1 int8 convs on the 4-D map (the reference flattens tokens to 1-D); fc1
+    writes fc2's spike counts directly."""
 
     def __init__(self, mlp: SpikeMLP, shapes: dict[nn.Module, list[int]]) -> None:
         super().__init__()
         self.levels = mlp.fc1.levels
-        self.fc1 = Int8Conv(mlp.fc1.conv, self.levels, shapes.get(mlp.fc1.conv))
+        self.fc1 = Int8ConvBnCounts(mlp.fc1.conv, mlp.bn1, self.levels, shapes.get(mlp.fc1.conv))
         self.fc2 = Int8Conv(mlp.fc2.conv, self.levels, shapes.get(mlp.fc2.conv))
-        self.bn1, self.bn2 = mlp.bn1, mlp.bn2
+        self.bn2 = mlp.bn2
 
     def forward(self, x: Tensor) -> Tensor:
-        t = batch_norm(self.fc1(spike_counts(x, self.levels)), self.bn1)
-        return batch_norm(self.fc2(spike_counts(t, self.levels)), self.bn2)
+        return batch_norm(self.fc2(self.fc1(spike_counts(x, self.levels))), self.bn2)
 
 
 class Int8SpikeLinearAttention(nn.Module):
-    """`SpikeLinearAttention` with int8 Q/K/V/projection convs; heads taken as views of the
-    channels-last maps instead of copies."""
+    """`SpikeLinearAttention` with Q/K/V convs that write their spike counts directly and an
+    int8 projection conv; heads taken as views of the channels-last maps instead of copies."""
 
     def __init__(self, attn: SpikeLinearAttention, shapes: dict[nn.Module, list[int]]) -> None:
         super().__init__()
         self.levels, self.num_heads, self.scale = attn.levels, attn.num_heads, attn.scale
-        for name in ("q", "k", "v", "proj"):
+        for name in ("q", "k", "v"):
             conv = getattr(attn, f"{name}_conv")
-            setattr(self, f"{name}_conv", Int8Conv(conv, self.levels, shapes.get(conv)))
-            setattr(self, f"{name}_bn", getattr(attn, f"{name}_bn"))
-        self.q_spike, self.k_spike, self.v_spike = attn.q_spike, attn.k_spike, attn.v_spike
+            setattr(self, f"{name}_conv", Int8ConvBnCounts(conv, getattr(attn, f"{name}_bn"), self.levels, shapes.get(conv)))
+        self.proj_conv = Int8Conv(attn.proj_conv, self.levels, shapes.get(attn.proj_conv))
+        self.proj_bn = attn.proj_bn
 
-    def _heads(self, t: Tensor) -> Tensor:
-        """[B, C', H, W] channels-last -> [B, heads, N, C'/heads] (a view)."""
-        b, c, h, w = t.shape
-        return t.permute(0, 2, 3, 1).reshape(b, h * w, self.num_heads, c // self.num_heads).transpose(1, 2)
+    def _heads(self, counts: Tensor) -> Tensor:
+        """[B, C', H, W] channels-last uint8 counts -> [B, heads, N, C'/heads] fp32 spikes."""
+        b, c, h, w = counts.shape
+        t = counts.permute(0, 2, 3, 1).reshape(b, h * w, self.num_heads, c // self.num_heads).transpose(1, 2)
+        return counts_to_spikes(t, self.levels)
 
     def forward(self, x: Tensor) -> Tensor:
         b, _, h, w = x.shape
         s = spike_counts(x, self.levels)
-        q = self._heads(self.q_spike(batch_norm(self.q_conv(s), self.q_bn)))
-        k = self._heads(self.k_spike(batch_norm(self.k_conv(s), self.k_bn)))
-        v = self._heads(self.v_spike(batch_norm(self.v_conv(s), self.v_bn)))
+        q, k, v = (self._heads(conv(s)) for conv in (self.q_conv, self.k_conv, self.v_conv))
         out = (q @ (k.transpose(-1, -2) @ v)) * self.scale  # [B, heads, N, 4C/heads], exact
         out = out.transpose(1, 2).reshape(b, h, w, -1).permute(0, 3, 1, 2)  # [B, 4C, H, W] channels-last
         return batch_norm(self.proj_conv(spike_counts(out, self.levels)), self.proj_bn)
@@ -219,18 +311,43 @@ class AtenBatchNorm(nn.Module):
         return batch_norm(x, self.bn)
 
 
-class Int8CenterHead(nn.Module):
-    """`CenterHead.forward` with ATen's sigmoid kept under torch.compile; the branches are the
-    head's own (their spike-fed convs already replaced)."""
+class Int8HeadBranch(nn.Module):
+    """One head branch on the counts of the head's input: its spiking layers but the last
+    write the next layer's counts directly, the last gives BatchNorm output in fp32, and the
+    final 1x1 conv (real-valued input) runs on contiguous memory as the reference runs it."""
 
-    def __init__(self, head: nn.Module) -> None:
+    def __init__(self, branch: nn.Sequential, shapes: dict[nn.Module, list[int]]) -> None:
         super().__init__()
-        self.score_branch, self.offset_branch, self.size_branch = head.score_branch, head.offset_branch, head.size_branch
+        *spiking, final = list(branch)
+        *inner, last = spiking
+        self.levels = last[0].levels
+        self.inner = nn.Sequential(*(Int8ConvBnCounts(layer[0].conv, layer[1], self.levels, shapes.get(layer[0].conv))
+                                     for layer in inner))
+        self.last_conv = Int8Conv(last[0].conv, self.levels, shapes.get(last[0].conv))
+        self.last_bn = last[1]
+        self.final = final
+
+    def forward(self, counts: Tensor) -> Tensor:
+        x = batch_norm(self.last_conv(self.inner(counts)), self.last_bn)
+        return float_conv(x.contiguous(), self.final)
+
+
+class Int8CenterHead(nn.Module):
+    """`CenterHead.forward` on the int8 path: the head input's spike counts are computed once
+    for the three branches, and ATen's sigmoid is kept under torch.compile."""
+
+    def __init__(self, head: CenterHead, shapes: dict[nn.Module, list[int]]) -> None:
+        super().__init__()
+        self.levels = head.score_branch[0][0].levels
+        self.score_branch = Int8HeadBranch(head.score_branch, shapes)
+        self.offset_branch = Int8HeadBranch(head.offset_branch, shapes)
+        self.size_branch = Int8HeadBranch(head.size_branch, shapes)
 
     def forward(self, feat: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        score = sigmoid(self.score_branch(feat)).clamp(1e-4, 1 - 1e-4)
-        size = sigmoid(self.size_branch(feat)).clamp(1e-4, 1 - 1e-4)
-        return score, size, self.offset_branch(feat)
+        counts = spike_counts(feat, self.levels)
+        score = sigmoid(self.score_branch(counts)).clamp(1e-4, 1 - 1e-4)
+        size = sigmoid(self.size_branch(counts)).clamp(1e-4, 1 - 1e-4)
+        return score, size, self.offset_branch(counts)
 
 
 class Int8Stem(nn.Module):
@@ -245,20 +362,14 @@ class Int8Stem(nn.Module):
         return batch_norm(float_conv(x.contiguous(), self.conv), self.bn).contiguous(memory_format=CHANNELS_LAST)
 
 
-class ContiguousInput(nn.Module):
-    """Runs a float conv the grid does not cover (the head's last 1x1 convs, on BatchNorm
-    output) on contiguous memory, so that it gives the reference's bits."""
-
-    def __init__(self, conv: nn.Conv2d) -> None:
-        super().__init__()
-        self.conv = conv
-
-    def forward(self, x: Tensor) -> Tensor:
-        return float_conv(x.contiguous(), self.conv)
-
-
 def _replacement(child: nn.Module, shapes: dict[nn.Module, list[int]]) -> nn.Module | None:
     """The int8 module that stands in for `child`, or None to look inside it."""
+    if isinstance(child, CenterHead):
+        return Int8CenterHead(child, shapes)
+    if isinstance(child, ConvBlock):
+        return Int8ConvBlock(child, shapes)
+    if isinstance(child, SepConv):
+        return Int8SepConv(child, shapes)
     if isinstance(child, SpikeLinearAttention):
         return Int8SpikeLinearAttention(child, shapes)
     if isinstance(child, SpikeMLP):
@@ -289,10 +400,9 @@ def prepare_int8(model: STATrack, snap: bool = False) -> STATrack:
         raise GridError("the int8 path needs weights on the int8 grid: round the checkpoint with "
                         "`statrack export --grid`, train with optim.weight_grid, or run the reference path")
     _swap_all(fast, _conv_input_shapes(fast))
-    for branch in (fast.head.score_branch, fast.head.offset_branch, fast.head.size_branch):
-        last = str(len(branch) - 1)
-        branch._modules[last] = ContiguousInput(branch._modules[last])
-    fast.head = Int8CenterHead(fast.head)
+    fused = [m.fused for m in fast.modules() if isinstance(m, Int8ConvBnCounts)]
+    log.info("int8 path: %d of %d conv -> BatchNorm -> neuron layers fused into count-writing convs",
+             sum(fused), len(fused))
     return fast
 
 
