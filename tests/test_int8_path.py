@@ -96,9 +96,11 @@ def test_int8_model_maps_are_bit_for_bit_the_reference(name):
     model = grid_model(name)
     fast = prepare_int8(model)
     assert not list(spike_fed_convs(fast)), "every spike-fed conv was replaced"
-    assert sum(isinstance(m, (Int8Conv, Int8CountConv)) for m in fast.modules()) == len(spike_fed_convs(model))
-    fused = [m.fused for m in fast.modules() if isinstance(m, Int8ConvBnCounts)]
-    assert len(fused) > len(spike_fed_convs(model)) // 3 and all(fused), "inner layers write counts directly"
+    int8_convs = [m for m in fast.modules() if isinstance(m, (Int8Conv, Int8CountConv))]
+    assert sum(m.w_scale.numel() for m in int8_convs) == sum(c.out_channels for _, c in spike_fed_convs(model))
+    counting = [m for m in int8_convs if isinstance(m, Int8CountConv)]
+    assert len(counting) > len(int8_convs) // 3, "inner layers write spike counts directly"
+    assert all(m.fused for m in fast.modules() if isinstance(m, Int8ConvBnCounts))
     with torch.inference_mode():
         for seed in (5, 6):
             a, b = model(*crops(model, seed)), fast(*crops(model, seed))

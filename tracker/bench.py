@@ -93,21 +93,31 @@ class PeakRss:
         self.peak = max(self.peak, _rss_mib())
 
 
+MEMORY_FRAMES = 8  # frames of the separate pass that samples peak memory
+
+
 def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, warmup: int,
                  inputs: list | None = None) -> tuple[dict[str, float], list[tuple[float, ...]]]:
     """Timing figures of `update` after `warmup` frames (with peak memory), and every box returned.
-    If `inputs` is a list, the network inputs of every update are appended to it."""
+    If `inputs` is a list, the network inputs of every update are appended to it.
+
+    Peak memory is sampled in a second, untimed pass over the first frames: the sampling
+    thread wakes every 2 ms and, on two cores, measured 10% slower frames when it ran during
+    the timed pass. Every frame allocates the same, so a short pass finds the same peak."""
     times, boxes = [], []
+    tracker.init(frames[0], box)
+    for i, frame in enumerate(frames[1:]):
+        t0 = time.perf_counter()
+        result = tracker.update(frame)
+        if i >= warmup:
+            times.append((time.perf_counter() - t0) * 1e3)
+        boxes.append(result.box)
+        if inputs is not None:
+            inputs.append(tracker.last_inputs)
     with PeakRss() as rss:
         tracker.init(frames[0], box)
-        for i, frame in enumerate(frames[1:]):
-            t0 = time.perf_counter()
-            result = tracker.update(frame)
-            if i >= warmup:
-                times.append((time.perf_counter() - t0) * 1e3)
-            boxes.append(result.box)
-            if inputs is not None:
-                inputs.append(tracker.last_inputs)
+        for frame in frames[1:1 + MEMORY_FRAMES]:
+            tracker.update(frame)
     arr = np.asarray(times)
     return ({"fps": float(1e3 / np.median(arr)), "median_ms": float(np.median(arr)),
              "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size),

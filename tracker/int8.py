@@ -165,17 +165,21 @@ class Int8Conv(nn.Module):
 class Int8CountConv(nn.Module):
     """conv -> BatchNorm -> neuron in one oneDNN int8 conv that writes the next layer's uint8
     spike counts (`tracker.spike_thresholds`): rne(clip(acc * S + B, 0, T)) with S, B fitted
-    to the reference's per-channel thresholds. No fp32 map, BatchNorm or neuron pass."""
+    to the reference's per-channel thresholds. No fp32 map, BatchNorm or neuron pass.
 
-    def __init__(self, conv: nn.Module, line: CountLine, levels: int, input_shape: list[int] | None) -> None:
+    Several such layers on the same input (attention's Q, K and V) can be one conv: each
+    output channel has its own line, so their codes and lines are simply concatenated."""
+
+    def __init__(self, conv: nn.Module, lines: list[CountLine], levels: int, input_shape: list[int] | None) -> None:
+        """`conv` gives stride, padding and groups (shared by every layer merged)."""
         super().__init__()
-        codes, self.params = _conv_params(conv, line.codes)
+        codes, self.params = _conv_params(conv, torch.cat([line.codes for line in lines]))
         self.x_scale = 1.0 / levels
         self.clip = [0.0, float(levels)]
-        w_scale = (line.slope * levels).contiguous()  # oneDNN's scale is x_scale * w_scale = S
+        w_scale = (torch.cat([line.slope for line in lines]) * levels).contiguous()  # oneDNN's scale x_scale * w_scale = S
         self.register_buffer("w_scale", w_scale)
         self.register_buffer("w_zero_point", torch.zeros(w_scale.numel(), dtype=torch.int64))
-        self.register_buffer("offset", line.offset.contiguous())
+        self.register_buffer("offset", torch.cat([line.offset for line in lines]).contiguous())
         self.register_buffer("packed", _pack(codes, w_scale, self.x_scale, self.params, input_shape))
 
     def forward(self, counts: Tensor) -> Tensor:
@@ -196,7 +200,7 @@ class Int8ConvBnCounts(nn.Module):
         line = fit_count_line(conv, bn, levels)
         self.fused = line is not None
         if line is not None:
-            self.conv: nn.Module = Int8CountConv(conv, line, levels, input_shape)
+            self.conv: nn.Module = Int8CountConv(conv, [line], levels, input_shape)
         else:
             log.debug("int8 path: %s runs unfused (no fp32 threshold line with a safe margin)", conv)
             self.conv = Int8Conv(conv, levels, input_shape)
@@ -272,20 +276,26 @@ class Int8SpikeMLP(nn.Module):
 
 
 class Int8SpikeLinearAttention(nn.Module):
-    """`SpikeLinearAttention` with Q/K/V convs that write their spike counts directly and an
-    int8 projection conv; heads taken as views of the channels-last maps instead of copies."""
+    """`SpikeLinearAttention` with Q, K and V as one int8 conv that writes their spike counts
+    (three when a layer has no safe threshold line), an int8 projection conv, and heads taken
+    as views of the channels-last count maps instead of copies."""
 
     def __init__(self, attn: SpikeLinearAttention, shapes: dict[nn.Module, list[int]]) -> None:
         super().__init__()
         self.levels, self.num_heads, self.scale = attn.levels, attn.num_heads, attn.scale
-        for name in ("q", "k", "v"):
-            conv = getattr(attn, f"{name}_conv")
-            setattr(self, f"{name}_conv", Int8ConvBnCounts(conv, getattr(attn, f"{name}_bn"), self.levels, shapes.get(conv)))
+        pairs = [(attn.q_conv, attn.q_bn), (attn.k_conv, attn.k_bn), (attn.v_conv, attn.v_bn)]
+        self.widths = [conv.out_channels for conv, _ in pairs]
+        lines = [fit_count_line(conv, bn, self.levels) for conv, bn in pairs]
+        if all(line is not None for line in lines):
+            self.qkv: nn.ModuleList = nn.ModuleList([Int8CountConv(attn.q_conv, lines, self.levels, shapes.get(attn.q_conv))])
+        else:
+            self.qkv = nn.ModuleList([Int8ConvBnCounts(conv, bn, self.levels, shapes.get(conv)) for conv, bn in pairs])
         self.proj_conv = Int8Conv(attn.proj_conv, self.levels, shapes.get(attn.proj_conv))
         self.proj_bn = attn.proj_bn
 
     def _heads(self, counts: Tensor) -> Tensor:
-        """[B, C', H, W] channels-last uint8 counts -> [B, heads, N, C'/heads] fp32 spikes."""
+        """[B, C', H, W] channels-last uint8 counts (possibly a channel slice) -> [B, heads, N,
+        C'/heads] fp32 spikes."""
         b, c, h, w = counts.shape
         t = counts.permute(0, 2, 3, 1).reshape(b, h * w, self.num_heads, c // self.num_heads).transpose(1, 2)
         return counts_to_spikes(t, self.levels)
@@ -293,7 +303,11 @@ class Int8SpikeLinearAttention(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         b, _, h, w = x.shape
         s = spike_counts(x, self.levels)
-        q, k, v = (self._heads(conv(s)) for conv in (self.q_conv, self.k_conv, self.v_conv))
+        if len(self.qkv) == 1:
+            maps = torch.split(self.qkv[0](s), self.widths, dim=1)
+        else:
+            maps = [conv(s) for conv in self.qkv]
+        q, k, v = (self._heads(m) for m in maps)
         out = (q @ (k.transpose(-1, -2) @ v)) * self.scale  # [B, heads, N, 4C/heads], exact
         out = out.transpose(1, 2).reshape(b, h, w, -1).permute(0, 3, 1, 2)  # [B, 4C, H, W] channels-last
         return batch_norm(self.proj_conv(spike_counts(out, self.levels)), self.proj_bn)
