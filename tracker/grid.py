@@ -12,7 +12,8 @@ answer on every kernel, and `tracker.int8` can run it on AMX/VNNI int8 units bit
 
 Only spike-fed convs (`spike_input`) are put on the grid: the stem conv sees RGB pixels and
 the head's last 1x1 convs see BatchNorm outputs, so no grid would make their sums exact; every
-path runs them the same way in fp32. BatchNorm stays a separate layer, for the same reason.
+path runs them the same way in fp32. BatchNorm is not folded into the weights, for the same
+reason; the int8 path folds it into spike thresholds instead (`tracker.spike_thresholds`).
 """
 
 from __future__ import annotations

@@ -1,24 +1,29 @@
 """The int8 path: every spike-fed conv of a grid checkpoint (`tracker.grid`) as a oneDNN int8
-convolution (uint8 spike counts x int8 weight codes, int32 sums, fp32 out), bit for bit the
-fp32 reference's results.
+convolution on uint8 spike counts with int8 weight codes and int32 sums, bit for bit the fp32
+reference's results.
 
 Why it is exact: on the grid, the reference's fp32 sum k/T * q * 2^e + bias is an exact
 multiple of the unit 2^e / T, and oneDNN's output acc_int32 * (1/T * 2^e) + bias is that same
-number (both scales are powers of two). Everything that is not such a sum runs exactly as the
-reference runs it: the stem conv (RGB input) and the head's last 1x1 convs (BatchNorm input)
-stay fp32 on contiguous tensors, BatchNorm stays a separate `F.batch_norm` (which gives the
-same bits in channels-last and contiguous memory, checked in tests/test_int8_path.py), the
-attention products Q·(Kᵀ·V) of spike tensors are exact in fp32 whatever the kernel (multiples
-of 1/16 and 1/64, far below 2^24 units at these token counts), and the sigmoids run on
-contiguous maps like the reference's.
+number (both scales are powers of two). Where a conv's BatchNorm output feeds only the next
+neuron (inside SepConv and ConvBlock, attention's Q/K/V, MLP fc1, the head's inner layers), the
+conv writes that neuron's uint8 counts itself (`Int8CountConv`, `tracker.spike_thresholds`):
+the count is a step function of the integer sum, and a fitted per-channel line reproduces the
+reference's thresholds with a margin far above fp32 rounding. Everything else runs exactly as
+the reference runs it: the stem conv (RGB input) and the head's last 1x1 convs (BatchNorm
+input) stay fp32 on contiguous tensors, the BatchNorms before residual adds stay a separate
+`F.batch_norm` (same bits in channels-last and contiguous memory, checked in
+tests/test_int8_path.py), the attention products Q·(Kᵀ·V) of spike tensors are exact in fp32
+whatever the kernel (multiples of 1/16 and 1/64, far below 2^24 units at these token counts),
+and the sigmoids run on contiguous maps like the reference's.
 
 Under torch.compile (the compiled-int8 path) inductor fuses the neuron passes and residual adds,
 which are exact float ops, but would replace BatchNorm, sigmoid and the float convs with its own
 arithmetic; those run as opaque custom ops (`statrack::*`) that call the same ATen kernels.
 
 Why it is fast: AMX / VNNI int8 units do the convs; on this 2-core Xeon a 3x3 conv of the full
-model runs an order of magnitude faster than in fp32 (`benchmarks/bench_int8_conv.py`).
-Activations stay in channels-last memory, the layout oneDNN's int8 kernels want.
+model runs an order of magnitude faster than in fp32 (`benchmarks/bench_int8_conv.py`). The
+count-writing convs remove a BatchNorm pass, three neuron passes and an fp32 map per fused
+layer. Activations stay in channels-last memory, the layout oneDNN's int8 kernels want.
 """
 
 from __future__ import annotations
