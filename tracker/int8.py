@@ -178,6 +178,7 @@ class Int8CountConv(nn.Module):
     def __init__(self, conv: nn.Module, lines: list[CountLine], levels: int, input_shape: list[int] | None) -> None:
         """`conv` gives stride, padding and groups (shared by every layer merged)."""
         super().__init__()
+        self.layers = len(lines)
         codes, self.params = _conv_params(conv, torch.cat([line.codes for line in lines]))
         self.x_scale = 1.0 / levels
         self.clip = [0.0, float(levels)]
@@ -419,9 +420,10 @@ def prepare_int8(model: STATrack, snap: bool = False) -> STATrack:
         raise GridError("the int8 path needs weights on the int8 grid: round the checkpoint with "
                         "`statrack export --grid`, train with optim.weight_grid, or run the reference path")
     _swap_all(fast, _conv_input_shapes(fast))
-    fused = [m.fused for m in fast.modules() if isinstance(m, Int8ConvBnCounts)]
-    log.info("int8 path: %d of %d conv -> BatchNorm -> neuron layers fused into count-writing convs",
-             sum(fused), len(fused))
+    fused = sum(m.layers for m in fast.modules() if isinstance(m, Int8CountConv))
+    unfused = sum(not m.fused for m in fast.modules() if isinstance(m, Int8ConvBnCounts))
+    log.info("int8 path: %d conv -> BatchNorm -> neuron layers write spike counts directly, %d unfused",
+             fused, unfused)
     return fast
 
 

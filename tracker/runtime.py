@@ -55,8 +55,9 @@ class RuntimeConfig:
     # compiled-*: the fast model through torch.compile (inductor fuses each neuron's clamp, round
     # and scale and the residual adds into single passes; the convs stay oneDNN calls), so
     # compiled-fp32 gives bit-for-bit the maps of fast-fp32. It compiles when the tracker is built.
-    # int8: the spike-fed convs as oneDNN int8 convs (tracker/int8.py); needs a checkpoint on the
-    # int8 grid (tracker/grid.py) and is then bit for bit the reference; compiled-int8 is it
+    # int8: the spike-fed convs as oneDNN int8 convs (tracker/int8.py), those whose BatchNorm feeds
+    # only a neuron writing its uint8 counts directly (tracker/spike_thresholds.py); needs a
+    # checkpoint on the int8 grid (tracker/grid.py) and is then bit for bit the reference; compiled-int8 is it
     # through torch.compile (BatchNorm and sigmoid kept as ATen calls). auto: int8 where the
     # model is on the grid, else reference (resolved when the tracker is built).
     path: ComputePath = "reference"
@@ -138,8 +139,10 @@ def describe_runtime(config: RuntimeConfig) -> str:
                  "fast-bf16": "bf16 compute, BatchNorm folded, channels-last",
                  "compiled-fp32": "fp32, BatchNorm folded, channels-last, torch.compile",
                  "compiled-bf16": "bf16 compute, BatchNorm folded, channels-last, torch.compile",
-                 "int8": "int8 spike-fed convs on the weight grid (oneDNN, exact), fp32 elsewhere, channels-last",
-                 "compiled-int8": "int8 spike-fed convs on the weight grid (oneDNN, exact), fp32 elsewhere, "
+                 "int8": "int8 spike-fed convs on the weight grid (oneDNN, exact), BatchNorm and neuron fused "
+                         "into count-writing convs where they feed a neuron only, fp32 elsewhere, channels-last",
+                 "compiled-int8": "int8 spike-fed convs on the weight grid (oneDNN, exact), BatchNorm and neuron "
+                                  "fused into count-writing convs where they feed a neuron only, fp32 elsewhere, "
                                   "channels-last, torch.compile",
                  "auto": "int8 on a grid checkpoint, else fp32 as trained"}[config.path]
     return f"{config.mode} mode on torch, {config.path} path ({precision}); {describe_postprocess(config)}"
