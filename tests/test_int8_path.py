@@ -12,8 +12,7 @@ from tracker.bench import BenchSettings, bench_tracker, excite_batchnorm, moving
 from tracker.grid import GridError, grid_codes, is_on_grid, snap_to_grid_, spike_fed_convs
 from tracker.int8 import Int8Conv, Int8ConvBnCounts, Int8CountConv, int8_available, prepare_int8, spike_counts
 from tracker.model import build_model
-from tracker.runtime import (RuntimeConfig, SpikingTracker, cpp_compiler_available, describe_runtime,
-                             fastest_exact_runtime)
+from tracker.runtime import RuntimeConfig, SpikingTracker, describe_runtime, fastest_exact_runtime
 
 pytestmark = pytest.mark.skipif(not int8_available(), reason="this torch has no oneDNN int8 convolution")
 
@@ -134,19 +133,10 @@ def test_tracked_boxes_on_the_int8_path_equal_the_reference():
     assert len({tuple(np.round(b, 3)) for b in ref_boxes}) > 3, "the boxes move"
 
 
-def test_auto_resolves_to_compiled_int8_on_the_grid_and_to_the_reference_otherwise(monkeypatch, tmp_path):
+def test_auto_resolves_to_int8_on_the_grid_and_to_the_reference_otherwise():
     assert fastest_exact_runtime().path == "auto"
-    model = grid_model()
-    on_grid = SpikingTracker(model, fastest_exact_runtime())
-    expected = "compiled-int8" if cpp_compiler_available() else "int8"
-    assert on_grid.config.path == expected and "int8" in describe_runtime(on_grid.config)
-    with torch.inference_mode():
-        assert torch.equal(on_grid.network(*crops(model, 3)).score, model(*crops(model, 3)).score)
-    monkeypatch.setenv("PATH", str(tmp_path))  # no compiler to be found: eager int8
-    monkeypatch.delenv("CXX", raising=False)
-    assert not cpp_compiler_available()
-    assert SpikingTracker(grid_model(), fastest_exact_runtime()).config.path == "int8"
-    monkeypatch.undo()
+    on_grid = SpikingTracker(grid_model(), fastest_exact_runtime())
+    assert on_grid.config.path == "int8" and "int8" in describe_runtime(on_grid.config)
     torch.manual_seed(0)
     off_grid = SpikingTracker(build_model("statrack_tiny"), fastest_exact_runtime())
     assert off_grid.config.path == "reference"
@@ -156,25 +146,6 @@ def test_auto_resolves_to_compiled_int8_on_the_grid_and_to_the_reference_otherwi
         RuntimeConfig(path="int8", mode="spikes")
     with pytest.raises(GridError):
         SpikingTracker(build_model("statrack_tiny"), RuntimeConfig(path="int8"))
-
-
-def test_auto_runs_int8_eagerly_when_the_compile_fails(monkeypatch):
-    if not cpp_compiler_available():
-        pytest.skip("auto resolves to eager int8 here anyway")
-
-    def compile_that_fails(model, **kwargs):
-        def run(*args):
-            raise RuntimeError("InductorError: C++ compile error (no working compiler)")
-        return run
-
-    monkeypatch.setattr(torch, "compile", compile_that_fails)  # what a companion without a toolchain hits
-    model = grid_model(seed=2)
-    with pytest.raises(RuntimeError, match="C\\+\\+ compile"):
-        SpikingTracker(model, RuntimeConfig(path="compiled-int8"))  # asked for by name: the error stands
-    fallback = SpikingTracker(model, fastest_exact_runtime())
-    assert fallback.config.path == "int8"
-    with torch.inference_mode():
-        assert torch.equal(fallback.network(*crops(model, 4)).score, model(*crops(model, 4)).score)
 
 
 def test_compiled_int8_path_keeps_the_reference_bits():

@@ -91,7 +91,7 @@ def test_companion_default_is_the_fastest_exact_path():
     from tracker.runtime import describe_runtime, fastest_exact_runtime
 
     default = fastest_exact_runtime()
-    # auto: compiled-int8 (or int8) on a grid checkpoint, the reference otherwise (tests/test_int8_path.py)
+    # auto: int8 on a grid checkpoint, the reference otherwise (tests/test_int8_path.py resolves it)
     assert default.backend == "torch" and default.path == "auto" and default.mode == "integer"
     assert "int8" in describe_runtime(default) and "fp32" in describe_runtime(default)
     assert "onnxruntime" in describe_runtime(RuntimeConfig(backend="onnxruntime"))

@@ -16,8 +16,6 @@ the target (the companion's box filter) say where to search.
 from __future__ import annotations
 
 import logging
-import os
-import shutil
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -60,9 +58,8 @@ class RuntimeConfig:
     # int8: the spike-fed convs as oneDNN int8 convs (tracker/int8.py), those whose BatchNorm feeds
     # only a neuron writing its uint8 counts directly (tracker/spike_thresholds.py); needs a
     # checkpoint on the int8 grid (tracker/grid.py) and is then bit for bit the reference; compiled-int8 is it
-    # through torch.compile (BatchNorm and sigmoid kept as ATen calls). auto: compiled-int8 where
-    # the model is on the grid (int8 without a C++ compiler or if the compile fails), else
-    # reference (resolved, and compiled, when the tracker is built).
+    # through torch.compile (BatchNorm and sigmoid kept as ATen calls). auto: int8 where the
+    # model is on the grid, else reference (resolved when the tracker is built).
     path: ComputePath = "reference"
     # torch, or onnxruntime on the ONNX export of the integer-mode network (tracker/onnx_backend.py)
     backend: Backend = "torch"
@@ -102,32 +99,22 @@ def fastest_exact_runtime(**overrides) -> RuntimeConfig:
 
     On float weights every fast path drifts from the reference (demo model v2 over 300 frames:
     mean IoU 0.84-0.85), because a spike count that flips at a rounding boundary propagates
-    through 116 neuron layers; on a grid checkpoint the int8 paths are bit for bit the reference
-    (`statrack bench tracker`). So auto resolves, per model, to compiled-int8 on the grid (int8
-    without a C++ compiler, or if the compile fails) and to the reference otherwise;
-    compiled-fp32 and onnxruntime stay explicit choices (`--path`)."""
+    through 116 neuron layers; on a grid checkpoint the int8 path is bit for bit the reference
+    (`statrack bench tracker`). So auto resolves, per model, to int8 on the grid and to the
+    reference otherwise; compiled-fp32 and onnxruntime stay explicit choices (`--path`)."""
     return RuntimeConfig(**{"path": "auto", **overrides})
 
 
-def cpp_compiler_available() -> bool:
-    """True when torch.compile can build CPU kernels: a C++ compiler ($CXX, c++, g++ or clang++)."""
-    candidates = [os.environ.get("CXX", ""), "c++", "g++", "clang++"]
-    return any(name and shutil.which(name) for name in candidates)
-
-
 def resolve_path(model: STATrack, path: str, mode: str = "integer", device: str | torch.device = "cpu") -> str:
-    """`auto` -> compiled-int8 when `model` is on the int8 grid, runs in integer mode on the CPU
-    and this torch has the int8 ops (int8 if no C++ compiler is found); else reference. Any other
-    path is returned as is."""
+    """`auto` -> int8 when `model` is on the int8 grid, runs in integer mode on the CPU and this
+    torch has the int8 ops; else reference. Any other path is returned as is."""
     if path != "auto":
         return path
     from .grid import is_on_grid
     from .int8 import int8_available
 
     usable = mode == "integer" and torch.device(device).type == "cpu" and int8_available()
-    if not (usable and is_on_grid(model, model.config.spike_levels)):
-        return "reference"
-    return "compiled-int8" if cpp_compiler_available() else "int8"
+    return "int8" if usable and is_on_grid(model, model.config.spike_levels) else "reference"
 
 
 def runtime_for_path(path: str, base: RuntimeConfig | None = None) -> RuntimeConfig:
@@ -157,7 +144,7 @@ def describe_runtime(config: RuntimeConfig) -> str:
                  "compiled-int8": "int8 spike-fed convs on the weight grid (oneDNN, exact), BatchNorm and neuron "
                                   "fused into count-writing convs where they feed a neuron only, fp32 elsewhere, "
                                   "channels-last, torch.compile",
-                 "auto": "compiled-int8 on a grid checkpoint (int8 without a C++ compiler), else fp32 as trained"}[config.path]
+                 "auto": "int8 on a grid checkpoint, else fp32 as trained"}[config.path]
     return f"{config.mode} mode on torch, {config.path} path ({precision}); {describe_postprocess(config)}"
 
 
@@ -192,7 +179,6 @@ class SpikingTracker:
         if self.config.backend != "torch" and self.device.type != "cpu":
             raise ValueError(f"the {self.config.backend} backend runs on the CPU; got device {self.device}")
         model = model.to(self.device).eval()
-        chosen_by_auto = self.config.path == "auto"
         if self.config.path == "auto" and isinstance(model, STATrack):
             self.config = replace(self.config, path=resolve_path(model, "auto", self.config.mode, self.device))
         if self.config.backend != "torch" and isinstance(model, STATrack):
@@ -212,14 +198,7 @@ class SpikingTracker:
         model.set_spike_mode(self.config.mode == "spikes")
         self._autocast = self.config.path.endswith("bf16")
         if self.config.path.startswith("compiled"):
-            try:
-                model = self._compiled(model)
-            except Exception as exc:  # noqa: BLE001 - any compile failure; the eager model is as exact
-                if not chosen_by_auto or self.config.path != "compiled-int8":
-                    raise
-                log.warning("torch.compile failed (%s: %s); running the int8 path eagerly (same results, slower)",
-                            type(exc).__name__, exc)
-                self.config = replace(self.config, path="int8")
+            model = self._compiled(model)
         self.model = model
         self.name = name or getattr(model, "name", None) or model.config.name
         log.info("SpikingTracker %s: %s mode, %s path, %s backend, device %s", self.name, self.config.mode,

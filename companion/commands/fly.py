@@ -42,9 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", help="weights for the spiking tracker")
     p.add_argument("--path", choices=["auto", *PATHS], default="auto",
                    help="spiking tracker compute path; auto = the fastest one that stays exact to the fp32 "
-                        "reference: compiled-int8 for a checkpoint on the int8 weight grid (the shipped demo "
-                        "model; compiled at start-up, 10-40 s; eager int8 without a C++ compiler), the "
-                        "reference itself for float weights")
+                        "reference: int8 for a checkpoint on the int8 weight grid (the shipped demo model), "
+                        "the reference itself for float weights")
     p.add_argument("--postprocess", choices=list(POSTPROCESS), default="damped",
                    help="spiking tracker box post-processing: damped (size damped by score, box held when the "
                         "score is low) or ostrack (the network's box as is)")
