@@ -219,8 +219,8 @@ class Int8ConvBnCounts(nn.Module):
 
 
 def counts_to_spikes(counts: Tensor, levels: int) -> Tensor:
-    """uint8 counts -> the reference neuron's fp32 output count / T (exact)."""
-    return counts.to(torch.float32).mul_(1.0 / levels) if levels & (levels - 1) == 0 else counts.to(torch.float32) / levels
+    """uint8 counts -> the reference neuron's fp32 output count / T, by the same division."""
+    return counts.to(torch.float32).div_(levels)
 
 
 class Int8SpikeConv(nn.Module):
