@@ -122,3 +122,20 @@ def test_reference_counts_match_the_reference_batchnorm_and_neuron():
         y = F.batch_norm(x[None, :, :, None], bn.running_mean, bn.running_var, bn.weight, bn.bias, False, 0.0, bn.eps)
     expected = torch.round(quantize_spikes(y, LEVELS) * LEVELS)[0, :, :, 0].to(torch.int64)
     assert torch.equal(reference_counts(acc, unit, spike_conv.conv.bias.detach(), bn, LEVELS), expected)
+
+
+@pytest.mark.skipif(not int8_available(), reason="this torch has no oneDNN int8 convolution")
+def test_a_batchnorm_without_affine_terms_fuses_too():
+    spike_conv, affine = layer(16, 24, 3, True, seed=8)
+    bn = nn.BatchNorm2d(24, affine=False).eval()
+    with torch.no_grad():
+        bn.running_mean.copy_(affine.running_mean)
+        bn.running_var.copy_(affine.running_var)
+    fused = Int8ConvBnCounts(spike_conv.conv, bn, LEVELS, [1, 16, 20, 20])
+    assert fused.fused
+    x = torch.randn(1, 16, 20, 20, generator=torch.Generator().manual_seed(9)) * 2 + 1
+    with torch.inference_mode():
+        out = fused(spike_counts(x, LEVELS))
+    expected = reference_layer(spike_conv, bn, x)
+    assert torch.equal(out.to(torch.float32), expected)
+    assert 0.05 < float((expected > 0).float().mean()) < 0.95

@@ -382,20 +382,19 @@ class Int8Stem(nn.Module):
         return batch_norm(float_conv(x.contiguous(), self.conv), self.bn).contiguous(memory_format=CHANNELS_LAST)
 
 
+# Reference module -> its int8 stand-in, built from it and the conv input shapes. A block is
+# swapped whole (so that its inner layers can write counts) before its parts would be.
+_SWAPS: tuple[tuple[type, type], ...] = (
+    (CenterHead, Int8CenterHead), (ConvBlock, Int8ConvBlock), (SepConv, Int8SepConv),
+    (SpikeLinearAttention, Int8SpikeLinearAttention), (SpikeMLP, Int8SpikeMLP), (SpikeConv, Int8SpikeConv),
+)
+
+
 def _replacement(child: nn.Module, shapes: dict[nn.Module, list[int]]) -> nn.Module | None:
     """The int8 module that stands in for `child`, or None to look inside it."""
-    if isinstance(child, CenterHead):
-        return Int8CenterHead(child, shapes)
-    if isinstance(child, ConvBlock):
-        return Int8ConvBlock(child, shapes)
-    if isinstance(child, SepConv):
-        return Int8SepConv(child, shapes)
-    if isinstance(child, SpikeLinearAttention):
-        return Int8SpikeLinearAttention(child, shapes)
-    if isinstance(child, SpikeMLP):
-        return Int8SpikeMLP(child, shapes)
-    if isinstance(child, SpikeConv):
-        return Int8SpikeConv(child, shapes)
+    for reference, stand_in in _SWAPS:
+        if isinstance(child, reference):
+            return stand_in(child, shapes)
     if isinstance(child, DownSampling) and not isinstance(child.conv, SpikeConv):
         return Int8Stem(child)
     if isinstance(child, nn.modules.batchnorm._BatchNorm):

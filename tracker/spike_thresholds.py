@@ -69,7 +69,8 @@ def count_thresholds(conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, level
     for a count never reached. Found by bisection on the reference's own ops."""
     codes, step, _ = grid_codes(conv, levels)
     unit = step / levels
-    sign = torch.where(bn.weight.detach() < 0, -1, 1).to(torch.int64)
+    scale = bn.weight.detach() if bn.weight is not None else torch.ones_like(step)  # affine=False: scale 1
+    sign = torch.where(scale < 0, -1, 1).to(torch.int64)
     codes = (codes.to(torch.int64) * sign.view(-1, *([1] * (codes.dim() - 1)))).to(torch.int8)
     lo, hi = _acc_range(codes, levels)
     bias = conv.bias.detach().float() if conv.bias is not None else None
@@ -129,7 +130,8 @@ def fit_count_line(conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, levels:
     above fp32 rounding for every channel (then the layer runs unfused)."""
     codes, _, t, lo, hi = count_thresholds(conv, bn, levels)
     _, step, _ = grid_codes(conv, levels)
-    bn_scale = (bn.weight.detach().double() / torch.sqrt(bn.running_var.double() + bn.eps)).abs()
+    weight = bn.weight.detach().double() if bn.weight is not None else torch.ones_like(step, dtype=torch.float64)
+    bn_scale = (weight / torch.sqrt(bn.running_var.double() + bn.eps)).abs()
     base = (step.double() / levels * bn_scale).clamp_min(2.0**-40)  # the reference's slope per unit of acc
     factors = torch.logspace(-1.0, 1.0, SLOPE_CANDIDATES, base=2.0, dtype=torch.float64)
     slopes = base[:, None] * factors[None, :]  # [O, S]
