@@ -109,6 +109,30 @@ def test_int8_model_maps_are_bit_for_bit_the_reference(name):
             assert 0.02 < float(b.score.std()), "the maps are not flat"
 
 
+def test_negative_and_zero_batchnorm_scales_stay_exact_fused_or_not(monkeypatch):
+    model = grid_model("statrack_tiny", seed=3)
+    gen = torch.Generator().manual_seed(4)
+    with torch.no_grad():
+        for bn in (m for m in model.modules() if isinstance(m, (torch.nn.BatchNorm1d, torch.nn.BatchNorm2d))):
+            flip = torch.rand(bn.num_features, generator=gen) < 0.3
+            bn.weight[flip] *= -1
+            bn.weight[0] = 0.0
+    fused = prepare_int8(model)
+    assert all(m.fused for m in fused.modules() if isinstance(m, Int8ConvBnCounts))
+    import tracker.spike_thresholds as thresholds
+
+    monkeypatch.setattr(thresholds, "ROUNDING_SAFETY", 1e12)  # no line is safe: every layer unfused
+    unfused = prepare_int8(model)
+    assert not any(isinstance(m, Int8CountConv) for m in unfused.modules())
+    with torch.inference_mode():
+        for seed in (10, 11):
+            a = model(*crops(model, seed))
+            for fast in (fused, unfused):
+                b = fast(*crops(model, seed))
+                for key in ("score", "size", "offset"):
+                    assert torch.equal(getattr(a, key), getattr(b, key)), key
+
+
 def test_int8_path_is_exact_only_because_of_the_grid():
     # the same replacement on float weights (rounded only inside the int8 convs) differs
     torch.manual_seed(0)

@@ -139,3 +139,29 @@ def test_a_batchnorm_without_affine_terms_fuses_too():
     expected = reference_layer(spike_conv, bn, x)
     assert torch.equal(out.to(torch.float32), expected)
     assert 0.05 < float((expected > 0).float().mean()) < 0.95
+
+
+@pytest.mark.skipif(not int8_available(), reason="this torch has no oneDNN int8 convolution")
+def test_a_channel_with_one_threshold_in_range_gets_a_steep_safe_line():
+    # a tiny BatchNorm scale and a large mean leave some channels one count step inside their
+    # range; a line of the reference's own slope has too little margin there, a steeper one fits
+    spike_conv, bn = layer(16, 32, 3, True, seed=1)
+    with torch.no_grad():
+        bn.weight.mul_(1e-4 / 1.5)
+        bn.running_mean.mul_(30)
+    fused = Int8ConvBnCounts(spike_conv.conv, bn, LEVELS, [1, 16, 20, 20])
+    assert fused.fused
+    x = torch.randn(1, 16, 20, 20, generator=torch.Generator().manual_seed(0)) * 2 + 1
+    with torch.inference_mode():
+        out = fused(spike_counts(x, LEVELS))
+    assert torch.equal(out.to(torch.float32), reference_layer(spike_conv, bn, x))
+
+
+def test_the_grid_needs_a_power_of_two_neuron_range():
+    from tracker.grid import GridError, grid_codes
+
+    spike_conv, _ = layer(4, 8, 1, False)
+    grid_codes(spike_conv.conv, 4)
+    for levels in (3, 6, 256):
+        with pytest.raises(GridError, match="power-of-two"):
+            grid_codes(spike_conv.conv, levels)

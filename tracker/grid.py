@@ -50,6 +50,9 @@ def snap_weight(weight: Tensor) -> Tensor:
 def grid_codes(conv: nn.Module, levels: int) -> tuple[Tensor, Tensor, Tensor | None]:
     """(int8 codes q, per-channel step 2^e, bias in units of 2^e / levels or None) of a conv
     already on the grid; raises GridError if it is not."""
+    if levels < 1 or levels > 255 or levels & (levels - 1):
+        raise GridError(f"the int8 grid needs a power-of-two neuron range T <= 128 (counts / T exact in fp32, "
+                        f"counts in uint8), got T = {levels}")
     weight = conv.weight.detach().float()
     step = grid_step(weight)
     codes = weight / _per_channel(step, weight)

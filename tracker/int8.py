@@ -427,14 +427,21 @@ def prepare_int8(model: STATrack, snap: bool = False) -> STATrack:
 
 
 def _conv_input_shapes(model: STATrack) -> dict[nn.Module, list[int]]:
-    """The input shape (4-D, batch 1) of every spike-fed conv at the model's inference sizes."""
+    """The input shape (4-D, batch 1) each spike-fed conv has on the int8 path at the model's
+    inference sizes. The MLP's 1-D convs run as 1x1 convs on its 4-D input there."""
     shapes: dict[nn.Module, list[int]] = {}
 
-    def hook(module: nn.Module, inputs: tuple[Tensor, ...]) -> None:
+    def conv_hook(module: nn.Module, inputs: tuple[Tensor, ...]) -> None:
         shape = list(inputs[0].shape)
-        shapes[module] = shape + [1] if len(shape) == 3 else shape
+        shapes.setdefault(module, shape + [1] if len(shape) == 3 else shape)
 
-    handles = [conv.register_forward_pre_hook(hook) for _, conv in spike_fed_convs(model)]
+    def mlp_hook(module: SpikeMLP, inputs: tuple[Tensor, ...]) -> None:
+        b, c, h, w = inputs[0].shape
+        shapes[module.fc1.conv] = [b, c, h, w]
+        shapes[module.fc2.conv] = [b, module.fc2.conv.in_channels, h, w]
+
+    handles = [conv.register_forward_pre_hook(conv_hook) for _, conv in spike_fed_convs(model)]
+    handles += [m.register_forward_pre_hook(mlp_hook) for m in model.modules() if isinstance(m, SpikeMLP)]
     t = model.config.template_size
     try:
         with torch.inference_mode():

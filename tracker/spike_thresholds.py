@@ -27,7 +27,8 @@ from .grid import grid_codes
 from .spiking import quantize_spikes
 
 FP32_EPS = 2.0**-24
-SLOPE_CANDIDATES = 257  # slopes tried between half and twice the reference's own slope
+SLOPE_OCTAVES = 8  # slopes tried from 2^-8 to 2^8 times the reference's own slope
+SLOPE_CANDIDATES = 257  # 16 per octave; the ternary search refines between neighbours
 REFINE_STEPS = 60
 ROUNDING_SAFETY = 4  # required margin, in units of 2^-24 x the epilogue's largest operand: twice its error bound
 
@@ -102,11 +103,23 @@ def _bounds(t: Tensor, lo: Tensor, hi: Tensor, slope: Tensor, levels: int) -> tu
 
 
 def _objective(t: Tensor, lo: Tensor, hi: Tensor, slopes: Tensor, levels: int) -> Tensor:
-    """Half the feasible offset interval per unit of acc: how far the line's crossings can sit
-    from the integer sums next to them (0.5 / S where only one side constrains)."""
+    """How safe the best line of each slope is: its margin (half the feasible offset interval,
+    0.5 where only one side constrains) over the size of the epilogue's operands, which sets
+    its fp32 error (`fit_count_line`'s check). Negative where no offset puts every crossing
+    between its integer sums."""
     lower, upper = _bounds(t, lo, hi, slopes, levels)
     both = torch.isfinite(lower) & torch.isfinite(upper)
-    return torch.where(both, (upper - lower) / 2, torch.full_like(lower, 0.5)) / slopes
+    width = torch.where(both, (upper - lower) / 2, torch.full_like(lower, 0.5))
+    return width / _extent(lo, hi, slopes, _offsets(lower, upper), levels)
+
+
+def _extent(lo: Tensor, hi: Tensor, slope: Tensor, offset: Tensor, levels: int) -> Tensor:
+    """The largest operand of fl(fl(acc * S) + B) over the channel's sums (plus the clip range):
+    oneDNN's epilogue errs by at most 2^-24 (2 |acc S| + |B|) <= 2^-23 x this."""
+    reach = torch.maximum(lo.abs(), hi.abs()).double()
+    if slope.dim() == 2:
+        reach = reach[:, None]
+    return reach * slope.double() + offset.double().abs() + levels + 1
 
 
 def _offsets(lower: Tensor, upper: Tensor) -> Tensor:
@@ -133,11 +146,13 @@ def fit_count_line(conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, levels:
     weight = bn.weight.detach().double() if bn.weight is not None else torch.ones_like(step, dtype=torch.float64)
     bn_scale = (weight / torch.sqrt(bn.running_var.double() + bn.eps)).abs()
     base = (step.double() / levels * bn_scale).clamp_min(2.0**-40)  # the reference's slope per unit of acc
-    factors = torch.logspace(-1.0, 1.0, SLOPE_CANDIDATES, base=2.0, dtype=torch.float64)
+    # wide: a channel with one threshold inside its range is safest with a much steeper line
+    factors = torch.logspace(-SLOPE_OCTAVES, SLOPE_OCTAVES, SLOPE_CANDIDATES, base=2.0, dtype=torch.float64)
     slopes = base[:, None] * factors[None, :]  # [O, S]
     best = _objective(t, lo, hi, slopes, levels).argmax(1)
-    # the objective (margin per unit of acc) is quasi-concave in the slope: refine between the
-    # best candidate's neighbours by ternary search
+    # refine between the best candidate's neighbours by ternary search: near a narrow feasible
+    # range of slopes the operands hardly change and the margin is concave in the slope; the
+    # better of the two candidates is kept, and the exact check below has the last word
     left = slopes.gather(1, (best - 1).clamp(min=0)[:, None])
     right = slopes.gather(1, (best + 1).clamp(max=SLOPE_CANDIDATES - 1)[:, None])
     for _ in range(REFINE_STEPS):
@@ -150,9 +165,7 @@ def fit_count_line(conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, levels:
     lower, upper = _bounds(t, lo, hi, slope32.double(), levels)  # centred for the fp32 slope itself
     slope32, offset32 = slope32[:, 0], _offsets(lower[:, 0], upper[:, 0]).float()
     margins = _margins(t, lo, hi, slope32, offset32, levels)
-    # oneDNN's epilogue fl(fl(acc * S) + B) errs by at most 2^-24 (2 |acc S| + |B|) <= 2^-23 extent
-    extent = torch.maximum(lo.abs(), hi.abs()).double() * slope32.double() + offset32.double().abs() + levels + 1
-    if bool((margins <= ROUNDING_SAFETY * FP32_EPS * extent).any()):
+    if bool((margins <= ROUNDING_SAFETY * FP32_EPS * _extent(lo, hi, slope32, offset32, levels)).any()):
         return None
     return CountLine(codes=codes, slope=slope32, offset=offset32,
                      margin=float((margins / slope32.double()).min()))
