@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -52,51 +51,66 @@ def median_ms(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--repeats", type=int, default=30)
-    args = parser.parse_args(argv)
-    gen = torch.Generator().manual_seed(0)
+def grid_conv(cin: int, cout: int, k: int, stride: int, groups: int) -> torch.nn.Conv2d:
+    """A spike-fed conv of this shape with its weights on the int8 grid."""
+    conv = torch.nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, groups=groups, bias=False)
+    conv.spike_input = True
+    snap_to_grid_(torch.nn.Sequential(conv), 4)
+    return conv
+
+
+def spike_inputs(cin: int, h: int, w: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Random counts 0..4 as the reference sees them (counts / 4) and as the int8 path does
+    (uint8, channels-last)."""
+    counts = torch.randint(0, 5, (1, cin, h, w), generator=gen)
+    return counts.float() / 4, counts.to(torch.uint8).contiguous(memory_format=torch.channels_last)
+
+
+def conv_table(gen: torch.Generator, repeats: int) -> None:
     print(f"{'conv':26s} {'fp32 ms':>9s} {'int8 ms':>9s} {'ratio':>7s}  max|diff|")
     ratios = []
     for name, cin, cout, k, stride, groups, h, w in SHAPES:
-        conv = torch.nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, groups=groups, bias=False)
-        conv.spike_input = True
-        snap_to_grid_(torch.nn.Sequential(conv), 4)
-        counts = torch.randint(0, 5, (1, cin, h, w), generator=gen)
-        spikes = counts.float() / 4
+        conv = grid_conv(cin, cout, k, stride, groups)
+        spikes, counts_u8 = spike_inputs(cin, h, w, gen)
         fast = Int8Conv(conv, 4, [1, cin, h, w])
-        counts_u8 = counts.to(torch.uint8).contiguous(memory_format=torch.channels_last)
         with torch.inference_mode():
             diff = float((fast(counts_u8) - conv(spikes)).abs().max())
-            fp32 = median_ms(lambda: conv(spikes), args.repeats)
-            int8 = median_ms(lambda: fast(counts_u8), args.repeats)
+            fp32 = median_ms(lambda: conv(spikes), repeats)
+            int8 = median_ms(lambda: fast(counts_u8), repeats)
         ratios.append(fp32 / int8)
         print(f"{name:26s} {fp32:9.3f} {int8:9.3f} {fp32 / int8:6.1f}x  {diff:.1e}")
     print(f"median speed ratio int8 / fp32: {np.median(ratios):.1f}x ({torch.get_num_threads()} threads)")
-    print()
+
+
+def layer_table(gen: torch.Generator, repeats: int) -> None:
     print(f"{'conv -> BN -> neuron':26s} {'fp32 ms':>9s} {'int8+BN ms':>11s} {'fused ms':>9s} "
           f"{'x fp32':>7s} {'x int8+BN':>9s}  mismatches")
     fused_ratios = []
     for name, cin, cout, k, stride, groups, h, w in SHAPES:
-        conv = torch.nn.Conv2d(cin, cout, k, stride=stride, padding=k // 2, groups=groups, bias=False)
-        conv.spike_input = True
-        snap_to_grid_(torch.nn.Sequential(conv), 4)
+        conv = grid_conv(cin, cout, k, stride, groups)
         bn = firing_batchnorm(conv, gen)
-        counts = torch.randint(0, 5, (1, cin, h, w), generator=gen)
-        spikes = counts.float() / 4
-        counts_u8 = counts.to(torch.uint8).contiguous(memory_format=torch.channels_last)
+        spikes, counts_u8 = spike_inputs(cin, h, w, gen)
         unfused = Int8Conv(conv, 4, [1, cin, h, w])
         fused = Int8ConvBnCounts(conv, bn, 4, [1, cin, h, w])
         with torch.inference_mode():
             reference = lambda: quantize_spikes(bn(conv(spikes)), 4)  # noqa: E731
             separate = lambda: spike_counts(batch_norm(unfused(counts_u8), bn), 4)  # noqa: E731
             mismatches = int((fused(counts_u8).float() != torch.round(reference() * 4)).sum())
-            times = [median_ms(fn, args.repeats) for fn in (reference, separate, lambda: fused(counts_u8))]
+            times = [median_ms(fn, repeats) for fn in (reference, separate, lambda: fused(counts_u8))]
         fused_ratios.append(times[1] / times[2])
         print(f"{name:26s} {times[0]:9.3f} {times[1]:11.3f} {times[2]:9.3f} {times[0] / times[2]:6.1f}x "
               f"{times[1] / times[2]:8.1f}x  {mismatches}{'' if fused.fused else ' (unfused)'}")
     print(f"median speed ratio count-writing / int8 conv + BN + neuron: {np.median(fused_ratios):.1f}x")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=30)
+    args = parser.parse_args(argv)
+    gen = torch.Generator().manual_seed(0)
+    conv_table(gen, args.repeats)
+    print()
+    layer_table(gen, args.repeats)
     return 0
 
 

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .grid import grid_codes
+from .grid import grid_codes, grid_step
 from .spiking import quantize_spikes
 
 FP32_EPS = 2.0**-24
@@ -141,8 +141,8 @@ def _margins(t: Tensor, lo: Tensor, hi: Tensor, slope: Tensor, offset: Tensor, l
 def fit_count_line(conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, levels: int) -> CountLine | None:
     """The fused conv for conv -> `bn` -> neuron, or None when no fp32 line has a margin safely
     above fp32 rounding for every channel (then the layer runs unfused)."""
-    codes, _, t, lo, hi = count_thresholds(conv, bn, levels)
-    _, step, _ = grid_codes(conv, levels)
+    codes, _, t, lo, hi = count_thresholds(conv, bn, levels)  # checks the grid
+    step = grid_step(conv.weight)
     weight = bn.weight.detach().double() if bn.weight is not None else torch.ones_like(step, dtype=torch.float64)
     bn_scale = (weight / torch.sqrt(bn.running_var.double() + bn.eps)).abs()
     base = (step.double() / levels * bn_scale).clamp_min(2.0**-40)  # the reference's slope per unit of acc
