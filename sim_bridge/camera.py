@@ -8,6 +8,7 @@ the bridge deck are drawn above them at their height, so they occlude the target
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -87,16 +88,22 @@ class Camera:
         self.cfg = config or CameraConfig()
         self.K = self.cfg.intrinsics()
         self.K_inv = np.linalg.inv(self.K)
-        rng = np.random.default_rng([seed, 11])
+        self._noise_seed = seed
         h, w = self.cfg.height, self.cfg.width
-        # A bank of noise frames, picked per frame: realistic sensor noise without per-frame sampling cost.
-        self._noise = [rng.normal(0, self.cfg.noise_sigma, size=(h, w, 3)).astype(np.int16) for _ in range(6)]
         res = world.config.ground_extent_m / world.config.ground_px
         half = world.config.ground_extent_m / 2
         # texture pixel (col, row) -> ground (north, east): north = half - row*res, east = col*res - half
         self._tex_to_ground = np.array([[0.0, -res, half], [res, 0.0, -half], [0.0, 0.0, 1.0]])
         self._u, self._v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
         self.frame_index = 0
+
+    @functools.cached_property
+    def _noise(self) -> list[np.ndarray]:
+        """A bank of noise frames, picked per frame: realistic sensor noise without per-frame
+        sampling cost. Built on the first rendered image, so that `truth` alone never pays for it."""
+        rng = np.random.default_rng([self._noise_seed, 11])
+        h, w = self.cfg.height, self.cfg.width
+        return [rng.normal(0, self.cfg.noise_sigma, size=(h, w, 3)).astype(np.int16) for _ in range(6)]
 
     # -- geometry ----------------------------------------------------------------------------
     def camera_rotation(self, pose: Pose) -> np.ndarray:
@@ -144,10 +151,9 @@ class Camera:
             box = self._draw_object(image, obj, t, pose, R, None)
             if box is not None:
                 distractor_boxes.append(box)
-        target_box = self._draw_object(image, world.target, t, pose, R, target_mask)
+        self._draw_object(image, world.target, t, pose, R, target_mask)
         full_area = int(np.count_nonzero(target_mask))
-        self._draw_occluders(image, pose, R, target_mask)
-        visible_area = int(np.count_nonzero(target_mask))
+        target_mask &= cv2.bitwise_not(self._occlusion(pose, R, image))
 
         brightness = world.brightness(t)
         if brightness != 1.0:
@@ -157,49 +163,85 @@ class Camera:
         noise = self._noise[self.frame_index % len(self._noise)]
         image = np.clip(image.astype(np.int16) + noise, 0, 255).astype(np.uint8)
         self.frame_index += 1
+        return RenderedFrame(image, self._truth(t, pose, R, target_mask, full_area, distractor_boxes), pose)
 
-        state = world.target.state(t)
+    def truth(self, pose: Pose) -> Truth:
+        """What `render(pose).truth` is, without drawing the image: the same quads and occluder masks
+        through the same code, at a fraction of the cost. Training data need every frame's truth (to
+        know where the target is visible) but only the few frames a sample uses as images."""
+        cfg, world = self.cfg, self.world
+        t = pose.time_s
+        R = self.camera_rotation(pose)
+        distractor_boxes = []
+        for obj in world.distractors:
+            placed = self._object_quad(obj, t, pose, R)
+            if placed is not None and (box := self._quad_box(*placed)) is not None:
+                distractor_boxes.append(box)
+        target_mask = np.zeros((cfg.height, cfg.width), np.uint8)
+        placed = self._object_quad(world.target, t, pose, R)
+        if placed is not None:
+            cx0, cy0, _, quad = placed
+            target_mask[cy0:cy0 + quad.shape[0], cx0:cx0 + quad.shape[1]] |= quad
+        full_area = int(np.count_nonzero(target_mask))
+        target_mask &= cv2.bitwise_not(self._occlusion(pose, R, None))
+        return self._truth(t, pose, R, target_mask, full_area, distractor_boxes)
+
+    def _truth(self, t: float, pose: Pose, R: np.ndarray, visible_mask: np.ndarray, full_area: int,
+               distractor_boxes: list[tuple[float, float, float, float]]) -> Truth:
+        state = self.world.target.state(t)
+        visible_area = int(np.count_nonzero(visible_mask))
         truth_box = None
         if visible_area > 0:
-            ys, xs = np.nonzero(target_mask)
+            ys, xs = np.nonzero(visible_mask)
             truth_box = (float(xs.min()), float(ys.min()), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1))
-        projected = self._projected_area(world.target, t, pose, R)
+        projected = self._projected_area(self.world.target, t, pose, R)
         visibility = visible_area / projected if projected > 0 else 0.0
         # in view: inside the camera's field of view (occluded or not); visibility says how much is seen
-        truth = Truth(truth_box, float(min(visibility, 1.0)), full_area > 0,
-                      (float(state[0]), float(state[1])), (float(state[3]), float(state[4])), distractor_boxes)
-        return RenderedFrame(image, truth, pose)
+        return Truth(truth_box, float(min(visibility, 1.0)), full_area > 0,
+                     (float(state[0]), float(state[1])), (float(state[3]), float(state[4])), distractor_boxes)
 
-    def _draw_object(self, image: np.ndarray, obj, t: float, pose: Pose, R: np.ndarray,
-                     mask: np.ndarray | None) -> tuple[float, float, float, float] | None:
-        corners = obj.corners(t)
-        pix, depth = self.project(corners, pose, R)
+    def _object_quad(self, obj, t: float, pose: Pose, R: np.ndarray) -> tuple[int, int, np.ndarray, np.ndarray] | None:
+        """Where a ground quad lands in the image: (x0, y0 of its clipped bounding rectangle, its
+        corners relative to that corner, its filled mask over the rectangle), or None when it is
+        behind the camera or outside the frame."""
+        pix, depth = self.project(obj.corners(t), pose, R)
         if (depth <= 0.5).any():
             return None
         x0, y0 = np.floor(pix.min(axis=0)).astype(int)
         x1, y1 = np.ceil(pix.max(axis=0)).astype(int)
         if x1 < 0 or y1 < 0 or x0 >= self.cfg.width or y0 >= self.cfg.height:
             return None
-        tex = obj.texture
-        th, tw = tex.shape[:2]
-        # texture corners in the same order as MovingObject.corners: front-left, front-right, back-right, back-left
-        src = np.float32([[tw - 1, 0], [tw - 1, th - 1], [0, th - 1], [0, 0]])
-        cx0, cy0 = max(x0, 0), max(y0, 0)
+        cx0, cy0 = int(max(x0, 0)), int(max(y0, 0))
         cx1, cy1 = min(x1, self.cfg.width - 1), min(y1, self.cfg.height - 1)
         dst = (pix - [cx0, cy0]).astype(np.float32)
-        H = cv2.getPerspectiveTransform(src, dst)
-        size = (cx1 - cx0 + 1, cy1 - cy0 + 1)
-        patch = cv2.warpPerspective(tex, H, size, flags=cv2.INTER_LINEAR)
-        quad = np.zeros((size[1], size[0]), np.uint8)
+        quad = np.zeros((cy1 - cy0 + 1, cx1 - cx0 + 1), np.uint8)
         cv2.fillConvexPoly(quad, np.round(dst).astype(np.int32), 255)
-        roi = image[cy0:cy1 + 1, cx0:cx1 + 1]
-        roi[quad > 0] = patch[quad > 0]
-        if mask is not None:
-            mask[cy0:cy1 + 1, cx0:cx1 + 1] |= quad
+        return cx0, cy0, dst, quad
+
+    @staticmethod
+    def _quad_box(cx0: int, cy0: int, dst: np.ndarray, quad: np.ndarray) -> tuple[float, float, float, float] | None:
         ys, xs = np.nonzero(quad)
         if xs.size == 0:
             return None
         return float(xs.min() + cx0), float(ys.min() + cy0), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1)
+
+    def _draw_object(self, image: np.ndarray, obj, t: float, pose: Pose, R: np.ndarray,
+                     mask: np.ndarray | None) -> tuple[float, float, float, float] | None:
+        placed = self._object_quad(obj, t, pose, R)
+        if placed is None:
+            return None
+        cx0, cy0, dst, quad = placed
+        tex = obj.texture
+        th, tw = tex.shape[:2]
+        # texture corners in the same order as MovingObject.corners: front-left, front-right, back-right, back-left
+        src = np.float32([[tw - 1, 0], [tw - 1, th - 1], [0, th - 1], [0, 0]])
+        H = cv2.getPerspectiveTransform(src, dst)
+        patch = cv2.warpPerspective(tex, H, (quad.shape[1], quad.shape[0]), flags=cv2.INTER_LINEAR)
+        roi = image[cy0:cy0 + quad.shape[0], cx0:cx0 + quad.shape[1]]
+        roi[quad > 0] = patch[quad > 0]
+        if mask is not None:
+            mask[cy0:cy0 + quad.shape[0], cx0:cx0 + quad.shape[1]] |= quad
+        return self._quad_box(*placed)
 
     def _projected_area(self, obj, t: float, pose: Pose, R: np.ndarray) -> float:
         """Area of the target's quad in the image plane, including parts outside the frame."""
@@ -208,14 +250,17 @@ class Camera:
             return 0.0
         return float(abs(cv2.contourArea(pix.astype(np.float32))))
 
-    def _draw_occluders(self, image: np.ndarray, pose: Pose, R: np.ndarray, target_mask: np.ndarray) -> None:
-        occlusion = np.zeros_like(target_mask)
+    def _occlusion(self, pose: Pose, R: np.ndarray, image: np.ndarray | None) -> np.ndarray:
+        """The mask of what stands above the ground (bridge decks, tree canopies), drawn into
+        `image` as well when one is given."""
+        occlusion = np.zeros((self.cfg.height, self.cfg.width), np.uint8)
         for bridge in self.world.bridges:
             pix, depth = self.project(bridge.corners(), pose, R)
             if (depth > 0.5).all():
                 poly = np.round(pix).astype(np.int32)
-                cv2.fillConvexPoly(image, poly, (125, 120, 115))
-                cv2.polylines(image, [poly], True, (80, 80, 80), 2)
+                if image is not None:
+                    cv2.fillConvexPoly(image, poly, (125, 120, 115))
+                    cv2.polylines(image, [poly], True, (80, 80, 80), 2)
                 cv2.fillConvexPoly(occlusion, poly, 255)
         centres = np.array([[tr.north, tr.east, -tr.height] for tr in self.world.trees])
         if len(centres):
@@ -227,11 +272,12 @@ class Camera:
                 r = tree.radius * f / z
                 if -r < u < self.cfg.width + r and -r < v < self.cfg.height + r and r >= 0.5:
                     centre, radius = (int(round(u)), int(round(v))), max(int(round(r)), 1)
-                    cv2.circle(image, centre, radius, tree.colour, -1)
-                    cv2.circle(image, (centre[0] - radius // 3, centre[1] - radius // 3), max(radius // 2, 1),
-                               tuple(min(c + 25, 255) for c in tree.colour), -1)
+                    if image is not None:
+                        cv2.circle(image, centre, radius, tree.colour, -1)
+                        cv2.circle(image, (centre[0] - radius // 3, centre[1] - radius // 3), max(radius // 2, 1),
+                                   tuple(min(c + 25, 255) for c in tree.colour), -1)
                     cv2.circle(occlusion, centre, radius, 255, -1)
-        target_mask &= cv2.bitwise_not(occlusion)
+        return occlusion
 
     def _motion_blur(self, image: np.ndarray, pose: Pose) -> np.ndarray:
         """Blur along the image motion of the ground centre during the exposure (yaw rate and speed)."""

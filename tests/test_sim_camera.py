@@ -89,3 +89,23 @@ def test_bad_world_settings_are_refused():
         WorldConfig(pattern="zigzag")
     with pytest.raises(ValueError, match="max_speed"):
         WorldConfig(max_speed=100)
+
+
+def test_truth_alone_equals_the_rendered_truth():
+    """`Camera.truth` (what training annotations use) is the render's truth field for field, with
+    trees, a bridge and distractors in view, partly occluded and out-of-frame targets included."""
+    world = World.build(WorldConfig(seed=11, trees=60, bridge=True, distractors=3, ground_px=512))
+    cam = Camera(world, CameraConfig(width=320, height=240, mount_pitch_deg=-40.0), seed=3)
+    seen = {"occluded": 0, "none": 0, "distractors": 0}
+    for i in range(120):
+        t = 2.0 + i * 0.5
+        s = world.target.state(t)
+        yaw = 1.0 * math.sin(0.1 * i)  # swings the target across and out of the frame
+        pose = Pose(t, np.array([s[0] - 25.0, s[1] + 3.0 * math.cos(0.2 * i), -18.0]), yaw=yaw)
+        rendered = cam.render(pose).truth
+        alone = cam.truth(pose)
+        assert alone == rendered, f"frame {i}"
+        seen["occluded"] += rendered.box is not None and rendered.visibility < 0.95
+        seen["none"] += rendered.box is None
+        seen["distractors"] += len(rendered.distractor_boxes) > 0
+    assert all(v > 0 for v in seen.values()), seen  # the poses covered every case

@@ -4,7 +4,9 @@ pitch, lagging its turns), so the data look like what the companion will see in 
 
 Frames where the target is out of view or mostly occluded are marked invisible, so the sampler
 skips them and evaluation excludes them. Every sequence is a pure function of its seed; a few
-ground textures are shared between sequences because building one is the slow part.
+ground textures are shared between sequences because building one is the slow part. Truth
+boxes come from the camera's `truth` (the render's masks without the image), since the sampler
+needs every frame's box but only a few frames' pixels.
 """
 
 from __future__ import annotations
@@ -75,11 +77,12 @@ class RenderedSequence:
 
     @cached_property
     def annotation(self) -> SequenceAnnotation:
-        """Truth boxes of every frame (rendering the whole sequence once)."""
+        """Truth boxes of every frame (the camera's truth alone: no image is drawn)."""
         boxes = np.full((self.frames, 4), np.nan)
         visible = np.zeros(self.frames, dtype=bool)
+        camera = self._setup[0]
         for i in range(self.frames):
-            truth = self.render(i).truth
+            truth = camera.truth(self.pose(i))
             if truth.box is not None:
                 boxes[i] = truth.box
                 visible[i] = truth.visibility >= MIN_VISIBILITY
