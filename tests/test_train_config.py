@@ -19,10 +19,18 @@ def test_defaults_are_the_papers_recipe():
 
 
 @pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml", "demo.yaml",
-                                  "demo_lookalike.yaml", "demo_grid.yaml"])
+                                  "demo_lookalike.yaml", "demo_grid.yaml", "demo_finetune.yaml"])
 def test_shipped_configs_load(name):
     cfg = load_train_config(CONFIGS / name)
     assert cfg.data.datasets and cfg.optim.batch_size > 0
+
+
+def test_the_second_stage_starts_from_the_demo_model_and_keeps_the_validation_sequences_out():
+    demo, stage = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_finetune.yaml"))
+    assert stage.init_from == f"{demo.output_dir}/model.pt" and stage.model == demo.model
+    assert stage.output_dir != demo.output_dir
+    assert stage.data.datasets[2].exclude == demo.data.datasets[2].exclude and len(demo.data.datasets[2].exclude) == 4
+    assert stage.optim.max_minutes <= 28  # demo.yaml took 91.9 min: both stages inside 2 hours
 
 
 def test_the_look_alike_experiment_differs_from_the_demo_recipe_only_in_its_data():

@@ -1,6 +1,10 @@
-# Second stage of the shipped demo model (issue 8): the demo.yaml model (5,000 steps, 91.9 min)
-# trained on for at most 28 more minutes, so that both stages together stay inside the 2-hour CPU
-# budget. The demo.yaml run was still improving when its schedule ended (training IoU +0.02 to
+# Measured and NOT shipped (README, "Tried and not shipped: a second stage"): a second stage for
+# the demo model (issue 8), the demo.yaml model (5,000 steps, 91.9 min) trained on for at most 28
+# more minutes, so that both stages together stay inside the 2-hour CPU budget. Run 2026-12-13
+# (1,454 steps in 28 min, commit 01e80d7), rounded onto the grid with `statrack export --grid`:
+# synthetic 5000-5029 71.8 / 87.7 (shipped 72.0 / 88.8), real validation 36.8 / 53.8 (35.9 / 51.0).
+#
+# Why it was tried: the demo.yaml run was still improving when its schedule ended (training IoU +0.02 to
 # +0.04 per epoch at lr 1e-3), so this stage trains on at 3e-4 and then anneals to 3e-5, with
 # more weight on the real sot-train sequences (2.0 instead of 1.5) and a quarter of the synthetic
 # clips given a look-alike that shadows the target (data.datasets.0.near_distractor), the two
