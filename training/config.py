@@ -95,6 +95,21 @@ class OptimConfig:
 
 
 @dataclass(frozen=True)
+class ValidationConfig:
+    """Tracking on held-out generated sequences while training: the same tracker and metrics as
+    `statrack eval`, so a learning curve says whether more steps would help and `best.pt` keeps
+    the best checkpoint. Off unless `every` > 0. The seeds must not be training seeds (checked
+    when the trainer starts), and the benchmark seeds (5000-5029 by default) are better left out
+    too, so that the figures reported on them are not the ones the choice was made with."""
+
+    every: int = 0  # steps between validations (0: none); the last step is validated too
+    first_seed: int = 6000
+    count: int = 10
+    frames: int = 60
+    kind: Literal["synthetic", "rendered"] = "synthetic"
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     model: str = "statrack"  # a named variant or a model-config YAML
     data: DataConfig = field(default_factory=DataConfig)
@@ -106,6 +121,7 @@ class TrainConfig:
     output_dir: str = "runs/train"
     checkpoint_every: int = 1000
     log_every: int = 10
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return _plain(dataclasses.asdict(self))

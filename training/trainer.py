@@ -36,6 +36,7 @@ from .config import DatasetSpec, TrainConfig
 from .datasets.registry import build_dataset
 from .processing import Processing
 from .sampler import PairDataset, PairSampler, StepBatchSampler
+from .validation import VALIDATION_FIELDS, check_held_out, validate, validation_sequences
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +86,11 @@ def _data_label(spec: DatasetSpec) -> str:
     return label + (f" near {spec.near_distractor}" if spec.near_distractor else "")
 
 
+def _val_label(cfg: TrainConfig) -> dict[str, str]:
+    v = cfg.validation
+    return {"data": f"{v.kind} seeds {v.first_seed}-{v.first_seed + v.count - 1}, {v.frames} frames"}
+
+
 def weights_digest(module: torch.nn.Module) -> str:
     """sha256 of the trainable parameters. BatchNorm running statistics are left out: under DDP
     each rank updates them from its own batch (rank 0's are the ones saved)."""
@@ -117,6 +123,11 @@ class Trainer:
         self.total_steps = min(total, o.max_steps) if o.max_steps else total
         self.drop_step = o.lr_drop_epoch * self.steps_per_epoch
         self.step = 0
+        if cfg.validation.every:
+            check_held_out(cfg)
+        self._val_sequences = None  # built on first use (rank 0 only)
+        self._best_auc = float("-inf")
+        self._validated_step = -1
         self.commit = git_commit()  # the code that trains, not whatever is checked out when it ends
         self.output = Path(cfg.output_dir)
         on_cpu = self.device.type == "cpu"
@@ -207,6 +218,8 @@ class Trainer:
         if resume:
             self.load(resume)
         self.output.mkdir(parents=True, exist_ok=True)
+        if resume and self.dist.main:
+            self._resume_validation()
         metrics_path = self.output / "metrics.csv"
         writer = None
         if self.dist.main:
@@ -238,6 +251,8 @@ class Trainer:
                     metrics_file.flush()
                 if self.dist.main and self.step % self.cfg.checkpoint_every == 0:
                     self.save(self.output / "last.pt")
+                if self.cfg.validation.every and self.step % self.cfg.validation.every == 0:
+                    self._validate()
                 if budget_s is not None and self._out_of_time(now - started, budget_s):
                     log.warning("optim.max_minutes=%g reached: stopping at step %d of %d",
                                 self.cfg.optim.max_minutes, self.step, self.total_steps)
@@ -246,6 +261,8 @@ class Trainer:
             bar.close()
             if writer is not None:
                 metrics_file.close()
+        if self.cfg.validation.every and self._validated_step != self.step:
+            self._validate()  # the final weights are always scored
         (self.output / f"weights_rank{self.dist.rank}.sha256").write_text(weights_digest(self.model) + "\n")
         if not self.dist.main:
             return None
@@ -254,6 +271,54 @@ class Trainer:
         final = save_checkpoint(self.output / "model.pt", exported, self._metadata())
         log.info("wrote %s (%d steps)", final, self.step)
         return final
+
+    def _resume_validation(self) -> None:
+        """Keep the validation rows up to the resumed step (later ones are redone) and their best."""
+        path = self.output / "validation.csv"
+        if not path.exists():
+            return
+        with open(path, newline="") as fh:
+            rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= self.step]
+        with open(path, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=VALIDATION_FIELDS)
+            writer.writeheader()
+            writer.writerows(rows)
+        if rows:
+            self._best_auc = max(float(r["auc"]) for r in rows)
+            self._validated_step = int(rows[-1]["step"])
+
+    def _validate(self) -> None:
+        """Score the current weights on the held-out sequences (rank 0; the others wait at the next
+        gradient all-reduce). Neither the weights, the BatchNorm statistics nor the torch RNG are
+        changed, so a run with validation trains exactly like one without."""
+        self._validated_step = self.step
+        if not self.dist.main:
+            return
+        if self._val_sequences is None:
+            self._val_sequences = validation_sequences(self.cfg.validation)
+        rng = torch.get_rng_state()
+        try:
+            with grid_weights(self.model, self.cfg.optim.weight_grid):
+                result = validate(self.model, self._val_sequences)
+                improved = result.auc > self._best_auc
+                if improved:
+                    self._best_auc = result.auc
+                    best = exported_on_grid(self.model) if self.cfg.optim.weight_grid else self.model
+                    save_checkpoint(self.output / "best.pt", best,
+                                    {**self._metadata(), "validation": {**result.row(self.step), **_val_label(self.cfg)}})
+        finally:
+            self.actor.train()
+            torch.set_rng_state(rng)
+        path = self.output / "validation.csv"
+        new = not path.exists()
+        with open(path, "a", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=VALIDATION_FIELDS)
+            if new:
+                writer.writeheader()
+            writer.writerow(result.row(self.step))
+        log.info("validation at step %d: AUC %.1f, precision %.1f on %d %s sequences (%.0f s)%s", self.step,
+                 100 * result.auc, 100 * result.precision, result.sequences, self.cfg.validation.kind,
+                 result.seconds, "; new best.pt" if improved else "")
 
     def _out_of_time(self, elapsed_s: float, budget_s: float) -> bool:
         """Every rank stops at the same step: rank 0's clock decides."""
