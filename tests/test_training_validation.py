@@ -34,6 +34,7 @@ def rows(path):
 
 def test_validation_scores_the_held_out_sequences_and_best_pt_is_the_best(tmp_path):
     Trainer(config(tmp_path)).fit()
+    Trainer(config(tmp_path)).fit()  # a fresh run in the same folder starts a fresh table
     table = rows(tmp_path / "validation.csv")
     assert [int(r["step"]) for r in table] == [2, 4, 5]  # every 2 steps, and the last one
     aucs = [float(r["auc"]) for r in table]
@@ -58,7 +59,7 @@ def test_a_run_with_validation_trains_exactly_like_one_without(tmp_path):
     digest = [(tmp_path / d / "weights_rank0.sha256").read_text() for d in ("with", "without")]
     assert digest[0] == digest[1]
     bn = [torch.load(tmp_path / d / "model.pt", weights_only=True)["state_dict"] for d in ("with", "without")]
-    stats = [k for k in bn[0] if k.endswith("running_mean")]
+    stats = [k for k in bn[0] if k.endswith(("running_mean", "running_var"))]
     assert stats and all(torch.equal(bn[0][k], bn[1][k]) for k in stats)
 
 
@@ -77,7 +78,39 @@ def test_resume_keeps_the_rows_up_to_its_step_and_redoes_the_rest(tmp_path):
     assert best["auc"] == pytest.approx(max(float(r["auc"]) for r in table))
 
 
+def test_a_failing_validation_is_logged_and_the_run_still_ends_with_its_model(tmp_path, monkeypatch, caplog):
+    import training.trainer as trainer_module
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(trainer_module, "validate", broken)
+    final = Trainer(config(tmp_path, steps=4, every=1)).fit()
+    assert final is not None and final.exists() and (tmp_path / "last.pt").exists()
+    assert not (tmp_path / "validation.csv").exists() and not (tmp_path / "best.pt").exists()
+    failures = [r for r in caplog.records if "validation at step 1 failed" in r.getMessage()]
+    assert len(failures) == 1 and "disk full" in failures[0].getMessage()  # logged once, then off
+
+
+@pytest.mark.parametrize("first_seed", [898, 940])  # 898-899 and 940-941 are beside 900-939
+def test_validation_seeds_beside_the_training_seeds_are_accepted(tmp_path, first_seed):
+    Trainer(config(tmp_path, first_seed=first_seed))
+
+
 @pytest.mark.parametrize("first_seed", [899, 939])  # 899-900 and 939-940 touch 900-939
 def test_validation_seeds_that_training_also_generates_are_refused(tmp_path, first_seed):
     with pytest.raises(ConfigError, match="overlap data.datasets.0"):
         Trainer(config(tmp_path, first_seed=first_seed))
+
+
+def test_through_the_grid_best_pt_is_on_the_grid_and_scores_what_was_validated(tmp_path):
+    from tracker.checkpoint import load_checkpoint
+    from tracker.grid import is_on_grid
+    from training.validation import validate, validation_sequences
+
+    cfg = config(tmp_path, steps=2, every=1)
+    Trainer(dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, weight_grid=True))).fit()
+    model, meta = load_checkpoint(tmp_path / "best.pt")
+    assert is_on_grid(model, model.config.spike_levels)
+    again = validate(model, validation_sequences(cfg.validation))
+    assert again.auc == pytest.approx(meta["validation"]["auc"], abs=1e-12)

@@ -10,6 +10,7 @@ uninterrupted one.
 
 from __future__ import annotations
 
+import copy
 import csv
 import hashlib
 import logging
@@ -36,7 +37,7 @@ from .config import DatasetSpec, TrainConfig
 from .datasets.registry import build_dataset
 from .processing import Processing
 from .sampler import PairDataset, PairSampler, StepBatchSampler
-from .validation import VALIDATION_FIELDS, check_held_out, validate, validation_sequences
+from .validation import VALIDATION_FIELDS, check_held_out, validate, validation_sequences_checked
 
 log = logging.getLogger(__name__)
 
@@ -123,9 +124,11 @@ class Trainer:
         self.total_steps = min(total, o.max_steps) if o.max_steps else total
         self.drop_step = o.lr_drop_epoch * self.steps_per_epoch
         self.step = 0
+        self._val_sequences = None  # rank 0 only
         if cfg.validation.every:
             check_held_out(cfg)
-        self._val_sequences = None  # built on first use (rank 0 only)
+            if self.dist.main:
+                self._val_sequences = validation_sequences_checked(cfg.validation)
         self._best_auc = float("-inf")
         self._validated_step = -1
         self.commit = git_commit()  # the code that trains, not whatever is checked out when it ends
@@ -218,8 +221,12 @@ class Trainer:
         if resume:
             self.load(resume)
         self.output.mkdir(parents=True, exist_ok=True)
-        if resume and self.dist.main:
-            self._resume_validation()
+        if self.dist.main:
+            if resume:
+                self._resume_validation()
+            else:  # a fresh run: an earlier run's validation in this folder is not this one's
+                for stale in ("validation.csv", "best.pt"):
+                    (self.output / stale).unlink(missing_ok=True)
         metrics_path = self.output / "metrics.csv"
         writer = None
         if self.dist.main:
@@ -253,6 +260,7 @@ class Trainer:
                     self.save(self.output / "last.pt")
                 if self.cfg.validation.every and self.step % self.cfg.validation.every == 0:
                     self._validate()
+                    last_time = time.perf_counter()  # the next step's pairs/s leaves validation out
                 if budget_s is not None and self._out_of_time(now - started, budget_s):
                     log.warning("optim.max_minutes=%g reached: stopping at step %d of %d",
                                 self.cfg.optim.max_minutes, self.step, self.total_steps)
@@ -261,8 +269,6 @@ class Trainer:
             bar.close()
             if writer is not None:
                 metrics_file.close()
-        if self.cfg.validation.every and self._validated_step != self.step:
-            self._validate()  # the final weights are always scored
         (self.output / f"weights_rank{self.dist.rank}.sha256").write_text(weights_digest(self.model) + "\n")
         if not self.dist.main:
             return None
@@ -270,6 +276,8 @@ class Trainer:
         exported = exported_on_grid(self.model) if self.cfg.optim.weight_grid else self.model
         final = save_checkpoint(self.output / "model.pt", exported, self._metadata())
         log.info("wrote %s (%d steps)", final, self.step)
+        if self.cfg.validation.every and self._validated_step != self.step:
+            self._validate()  # the final weights are always scored, once they are safe on disk
         return final
 
     def _resume_validation(self) -> None:
@@ -286,36 +294,45 @@ class Trainer:
         if rows:
             self._best_auc = max(float(r["auc"]) for r in rows)
             self._validated_step = int(rows[-1]["step"])
+        best = self.output / "best.pt"
+        if best.exists() and (saved := read_checkpoint(best)["metadata"].get("steps", 0)) > self.step:
+            best.unlink()  # from a step that is redone: the next validation writes a new one
+            self._best_auc = float("-inf")
+            log.warning("best.pt was from step %d, after the resumed step %d: removed; the next validation "
+                        "writes a new one", saved, self.step)
 
     def _validate(self) -> None:
-        """Score the current weights on the held-out sequences (rank 0; the others wait at the next
-        gradient all-reduce). Neither the weights, the BatchNorm statistics nor the torch RNG are
-        changed, so a run with validation trains exactly like one without."""
+        """Score a copy of the current weights (on the grid when training through it: what model.pt
+        would hold) on the held-out sequences, on rank 0; the others wait at the next gradient
+        all-reduce. The training model is not touched, so a run with validation trains exactly
+        like one without. A failure is logged and ends validation for the run; it must not cost
+        the training."""
         self._validated_step = self.step
-        if not self.dist.main:
+        if not self.dist.main or self._val_sequences is None:
             return
-        if self._val_sequences is None:
-            self._val_sequences = validation_sequences(self.cfg.validation)
-        rng = torch.get_rng_state()
+        snapshot = exported_on_grid(self.model) if self.cfg.optim.weight_grid else copy.deepcopy(self.model)
+        rng = torch.get_rng_state()  # nothing in eval mode draws from it today; kept that way regardless
         try:
-            with grid_weights(self.model, self.cfg.optim.weight_grid):
-                result = validate(self.model, self._val_sequences)
-                improved = result.auc > self._best_auc
-                if improved:
-                    self._best_auc = result.auc
-                    best = exported_on_grid(self.model) if self.cfg.optim.weight_grid else self.model
-                    save_checkpoint(self.output / "best.pt", best,
-                                    {**self._metadata(), "validation": {**result.row(self.step), **_val_label(self.cfg)}})
+            result = validate(snapshot, self._val_sequences, device=self.device)
+            improved = result.auc > self._best_auc
+            if improved:
+                self._best_auc = result.auc
+                save_checkpoint(self.output / "best.pt", snapshot,
+                                {**self._metadata(), "validation": {**result.row(self.step), **_val_label(self.cfg)}})
+            path = self.output / "validation.csv"
+            new = not path.exists()
+            with open(path, "a", newline="") as fh:
+                writer = csv.DictWriter(fh, fieldnames=VALIDATION_FIELDS)
+                if new:
+                    writer.writeheader()
+                writer.writerow(result.row(self.step))
+        except Exception as exc:  # noqa: BLE001 - any failure here must leave the training running
+            log.error("validation at step %d failed (%s: %s); training goes on without validation",
+                      self.step, type(exc).__name__, exc)
+            self._val_sequences = None
+            return
         finally:
-            self.actor.train()
             torch.set_rng_state(rng)
-        path = self.output / "validation.csv"
-        new = not path.exists()
-        with open(path, "a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=VALIDATION_FIELDS)
-            if new:
-                writer.writeheader()
-            writer.writerow(result.row(self.step))
         log.info("validation at step %d: AUC %.1f, precision %.1f on %d %s sequences (%.0f s)%s", self.step,
                  100 * result.auc, 100 * result.precision, result.sequences, self.cfg.validation.kind,
                  result.seconds, "; new best.pt" if improved else "")

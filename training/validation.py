@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from tracker.config import ConfigError
 from tracker.model import STATrack
@@ -58,11 +59,22 @@ def validation_sequences(v: ValidationConfig) -> list[BenchmarkSequence]:
     return synthetic_sequences(seeds, v.frames) if v.kind == "synthetic" else rendered_sequences(seeds, v.frames)
 
 
-def validate(model: STATrack, sequences: list[BenchmarkSequence]) -> ValidationResult:
-    """Track every sequence from its first annotated frame. Leaves `model` in eval mode; the
-    caller puts it back into training mode."""
+def validation_sequences_checked(v: ValidationConfig) -> list[BenchmarkSequence]:
+    """The sequences, each with a frame to start on, or a ConfigError saying which has none (so a
+    bad validation set stops the run at start-up, not hours in)."""
+    sequences = validation_sequences(v)
+    for seq in sequences:
+        if not np.isfinite(seq.ground_truth).all(axis=1).any():
+            raise ConfigError(f"validation: {seq.name} has no frame where the target is visible; "
+                              f"choose other seeds (validation.first_seed)")
+    return sequences
+
+
+def validate(model: STATrack, sequences: list[BenchmarkSequence], device: str | torch.device = "cpu") -> ValidationResult:
+    """Track every sequence from its first annotated frame. The tracker puts `model` in eval mode
+    and on `device`: pass a copy of a model that is being trained."""
     started = time.perf_counter()
-    tracker = SpikingTracker(model, RuntimeConfig())
+    tracker = SpikingTracker(model, RuntimeConfig(), device=device)
     scores = []
     for seq in sequences:
         gt = seq.ground_truth

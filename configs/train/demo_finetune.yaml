@@ -5,7 +5,7 @@
 # synthetic 5000-5029 71.8 / 87.7 (shipped 72.0 / 88.8), real validation 36.8 / 53.8 (35.9 / 51.0).
 #
 # Why it was tried: the demo.yaml run was still improving when its schedule ended (training IoU +0.02 to
-# +0.04 per epoch at lr 1e-3), so this stage trains on at 3e-4 and then anneals to 3e-5, with
+# +0.04 per epoch at lr 1e-3), so this stage trains on at 3e-4 (x0.1 after step 1,000), with
 # more weight on the real sot-train sequences (2.0 instead of 1.5) and a quarter of the synthetic
 # clips given a look-alike that shadows the target (data.datasets.0.near_distractor), the two
 # failure modes the validation sequences show: boxes that grow over the background on real

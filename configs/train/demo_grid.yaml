@@ -5,7 +5,7 @@
 # Same data as demo.yaml; 1,000 steps at lr 1e-4 then 1e-5. The statistics network of the MI
 # loss starts afresh, hence the warm-up.
 #
-#   statrack train --config configs/train/demo.yaml        # the v2 model, 90.5 min
+#   statrack train --config configs/train/demo.yaml        # the v2 model, 91.9 min
 #   statrack train --config configs/train/demo_grid.yaml   # this fine-tune, ~21 min on idle cores
 #
 # Measured 2026-12-13 (damped post-processing): synthetic 5000-5029 71.3 / 87.4, real validation

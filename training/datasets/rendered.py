@@ -101,7 +101,7 @@ class RenderedDataset(SequenceDataset):
 
     def __init__(self, count: int = 500, first_seed: int = 0, frames: int = 60, width: int = 320,
                  height: int = 240) -> None:
-        # Truth boxes are a few KB per sequence but cost a render of every frame, so they are kept
+        # Truth boxes are a few KB per sequence but cost the truth of every frame, so they are kept
         # for all sequences; the sequences themselves (camera noise bank, world) stay in a small LRU.
         super().__init__(cache_size=min(count, 16384))
         if count < 1 or frames < 2:
