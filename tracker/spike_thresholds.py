@@ -63,6 +63,11 @@ def reference_counts(acc: Tensor, unit: Tensor, bias: Tensor | None, bn: nn.modu
     return torch.round(quantize_spikes(y, levels) * levels)[0].to(torch.int64)
 
 
+def _bn_weight(bn: nn.modules.batchnorm._BatchNorm, like: Tensor) -> Tensor:
+    """BatchNorm's per-channel scale gamma (1 without affine terms)."""
+    return bn.weight.detach() if bn.weight is not None else torch.ones_like(like)
+
+
 def count_thresholds(conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, levels: int
                      ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """(codes with the BatchNorm sign folded in, sign [O], thresholds t [O, T], lo [O], hi [O]):
@@ -70,8 +75,7 @@ def count_thresholds(conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, level
     for a count never reached. Found by bisection on the reference's own ops."""
     codes, step, _ = grid_codes(conv, levels)
     unit = step / levels
-    scale = bn.weight.detach() if bn.weight is not None else torch.ones_like(step)  # affine=False: scale 1
-    sign = torch.where(scale < 0, -1, 1).to(torch.int64)
+    sign = torch.where(_bn_weight(bn, step) < 0, -1, 1).to(torch.int64)
     codes = (codes.to(torch.int64) * sign.view(-1, *([1] * (codes.dim() - 1)))).to(torch.int8)
     lo, hi = _acc_range(codes, levels)
     bias = conv.bias.detach().float() if conv.bias is not None else None
@@ -143,8 +147,7 @@ def fit_count_line(conv: nn.Module, bn: nn.modules.batchnorm._BatchNorm, levels:
     above fp32 rounding for every channel (then the layer runs unfused)."""
     codes, _, t, lo, hi = count_thresholds(conv, bn, levels)  # checks the grid
     step = grid_step(conv.weight)
-    weight = bn.weight.detach().double() if bn.weight is not None else torch.ones_like(step, dtype=torch.float64)
-    bn_scale = (weight / torch.sqrt(bn.running_var.double() + bn.eps)).abs()
+    bn_scale = (_bn_weight(bn, step).double() / torch.sqrt(bn.running_var.double() + bn.eps)).abs()
     base = (step.double() / levels * bn_scale).clamp_min(2.0**-40)  # the reference's slope per unit of acc
     # wide: a channel with one threshold inside its range is safest with a much steeper line
     factors = torch.logspace(-SLOPE_OCTAVES, SLOPE_OCTAVES, SLOPE_CANDIDATES, base=2.0, dtype=torch.float64)

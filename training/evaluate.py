@@ -83,6 +83,20 @@ def first_valid_frame(gt: np.ndarray) -> int:
     return int(valid[0])
 
 
+def track_sequence(tracker, seq: BenchmarkSequence, show_frames: bool = False) -> tuple[int, np.ndarray, list]:
+    """(the frame it starts on, boxes [N, 4], each update's TrackResult) of `tracker` on `seq`,
+    initialised on the first annotated frame. Frames before it hold that frame's box: the
+    toolkits score nothing there."""
+    start = first_valid_frame(seq.ground_truth)
+    boxes = np.tile(seq.ground_truth[start], (len(seq), 1)).astype(np.float64)
+    tracker.init(seq.frame(start), tuple(seq.ground_truth[start]))
+    results = []
+    for i in tqdm(range(start + 1, len(seq)), desc=seq.name, unit="frame", leave=False, disable=not show_frames):
+        results.append(tracker.update(seq.frame(i)))
+        boxes[i] = results[-1].box
+    return start, boxes, results
+
+
 def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: int = 0,
                  show_frames: bool = False, fingerprint: dict | None = None) -> dict:
     """Track one sequence from its first annotated frame; write and return its record."""
@@ -97,21 +111,11 @@ def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: 
         torch.set_num_threads(threads)
     tracker = create_tracker(spec.name, spec.checkpoint,
                              RuntimeConfig(mode=spec.mode, path=spec.path, **POSTPROCESS[spec.postprocess]))
-    start = first_valid_frame(seq.ground_truth)
-    boxes = np.full((len(seq), 4), np.nan)
-    boxes[start] = seq.ground_truth[start]
-    times, valid = [], []
     meter = EnergyMeter(tracker.model) if hasattr(tracker, "model") else contextlib.nullcontext()
     with meter:
-        tracker.init(seq.frame(start), tuple(seq.ground_truth[start]))
-        frames = range(start + 1, len(seq))
-        for i in tqdm(frames, desc=seq.name, unit="frame", leave=False, disable=not show_frames):
-            result = tracker.update(seq.frame(i))
-            boxes[i] = result.box
-            times.append(result.timing_ms.get("total", float("nan")))
-            valid.append(result.valid)
-    for i in range(start):  # before the target first appears: the toolkits score nothing here
-        boxes[i] = seq.ground_truth[start]
+        start, boxes, results = track_sequence(tracker, seq, show_frames)
+    times = [r.timing_ms.get("total", float("nan")) for r in results]
+    valid = [r.valid for r in results]
     record = {"tracker": spec.label, "sequence": seq.name, "frames": len(seq), "init_frame": start,
               "median_ms": float(np.median(times)) if times else float("nan"),
               "fps": float(1e3 / np.median(times)) if times else float("nan"),

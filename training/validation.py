@@ -11,7 +11,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from tracker.config import ConfigError
@@ -20,7 +19,7 @@ from tracker.runtime import RuntimeConfig, SpikingTracker
 
 from .config import TrainConfig, ValidationConfig
 from .datasets.benchmarks import BenchmarkSequence, rendered_sequences, synthetic_sequences
-from .evaluate import first_valid_frame
+from .evaluate import first_valid_frame, track_sequence
 from .metrics import aggregate, score_sequence
 
 VALIDATION_FIELDS = ["step", "auc", "precision", "norm_precision", "sequences", "seconds"]
@@ -64,9 +63,11 @@ def validation_sequences_checked(v: ValidationConfig) -> list[BenchmarkSequence]
     bad validation set stops the run at start-up, not hours in)."""
     sequences = validation_sequences(v)
     for seq in sequences:
-        if not np.isfinite(seq.ground_truth).all(axis=1).any():
+        try:
+            first_valid_frame(seq.ground_truth)
+        except ValueError:
             raise ConfigError(f"validation: {seq.name} has no frame where the target is visible; "
-                              f"choose other seeds (validation.first_seed)")
+                              f"choose other seeds (validation.first_seed)") from None
     return sequences
 
 
@@ -75,15 +76,7 @@ def validate(model: STATrack, sequences: list[BenchmarkSequence], device: str | 
     and on `device`: pass a copy of a model that is being trained."""
     started = time.perf_counter()
     tracker = SpikingTracker(model, RuntimeConfig(), device=device)
-    scores = []
-    for seq in sequences:
-        gt = seq.ground_truth
-        start = first_valid_frame(gt)
-        boxes = np.tile(gt[start], (len(seq), 1)).astype(np.float64)
-        tracker.init(seq.frame(start), tuple(gt[start]))
-        for i in range(start + 1, len(seq)):
-            boxes[i] = tracker.update(seq.frame(i)).box
-        scores.append(score_sequence(boxes, gt))
+    scores = [score_sequence(track_sequence(tracker, seq)[1], seq.ground_truth) for seq in sequences]
     total = aggregate(scores)
     return ValidationResult(float(total.auc), float(total.precision), float(total.norm_precision), len(scores),
                             time.perf_counter() - started)
