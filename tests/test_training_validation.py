@@ -63,6 +63,28 @@ def test_a_run_with_validation_trains_exactly_like_one_without(tmp_path):
     assert stats and all(torch.equal(bn[0][k], bn[1][k]) for k in stats)
 
 
+def test_validation_that_draws_random_numbers_leaves_the_training_stream_alone(tmp_path, monkeypatch):
+    # Training draws from torch's global RNG (the RPM's random orientation), so a validation that
+    # drew from it too would shift every later step unless the trainer restores the state.
+    import training.trainer as trainer_module
+
+    real_validate = trainer_module.validate
+
+    def drawing(*args, **kwargs):
+        torch.rand(17)
+        return real_validate(*args, **kwargs)
+
+    monkeypatch.setattr(trainer_module, "validate", drawing)
+    Trainer(config(tmp_path / "with", steps=4, every=1)).fit()
+    monkeypatch.undo()
+    Trainer(config(tmp_path / "without", steps=4, every=0)).fit()
+    assert len(rows(tmp_path / "with" / "validation.csv")) == 4
+    losses = [[r["loss"] for r in rows(tmp_path / d / "metrics.csv")] for d in ("with", "without")]
+    assert losses[0] == losses[1] and len(losses[0]) == 4
+    digest = [(tmp_path / d / "weights_rank0.sha256").read_text() for d in ("with", "without")]
+    assert digest[0] == digest[1]
+
+
 def test_resume_keeps_the_rows_up_to_its_step_and_redoes_the_rest(tmp_path):
     full = config(tmp_path, steps=5, every=1)
     upto = lambda n: dataclasses.replace(full, optim=dataclasses.replace(full.optim, max_steps=n))  # noqa: E731

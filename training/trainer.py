@@ -311,7 +311,7 @@ class Trainer:
         if not self.dist.main or self._val_sequences is None:
             return
         snapshot = exported_on_grid(self.model) if self.cfg.optim.weight_grid else copy.deepcopy(self.model)
-        rng = torch.get_rng_state()  # nothing in eval mode draws from it today; kept that way regardless
+        rng = torch.get_rng_state()  # validation must not move the training stream (RPM orientations draw from it)
         try:
             result = validate(snapshot, self._val_sequences, device=self.device)
             improved = result.auc > self._best_auc
