@@ -225,7 +225,7 @@ class Trainer:
             if resume:
                 self._resume_validation()
             else:  # a fresh run: an earlier run's validation in this folder is not this one's
-                for stale in ("validation.csv", "best.pt"):
+                for stale in ("validation.csv", "best.pt", "curves.png"):
                     (self.output / stale).unlink(missing_ok=True)
         metrics_path = self.output / "metrics.csv"
         writer = None
@@ -278,7 +278,20 @@ class Trainer:
         log.info("wrote %s (%d steps)", final, self.step)
         if self.cfg.validation.every and self._validated_step != self.step:
             self._validate()  # the final weights are always scored, once they are safe on disk
+        self._plot_curves()
         return final
+
+    def _plot_curves(self) -> None:
+        """curves.png beside metrics.csv; a plot that cannot be drawn costs a warning, not the run."""
+        from .plots import training_curves_plot
+
+        try:
+            path = training_curves_plot(self.output / "metrics.csv", self.output / "validation.csv",
+                                        self.output / "curves.png")
+        except Exception as exc:  # noqa: BLE001 - the checkpoints are written; the plot is a convenience
+            log.warning("no training curves plot: %s: %s", type(exc).__name__, exc)
+            return
+        log.info("wrote %s", path)
 
     def _resume_validation(self) -> None:
         """Keep the validation rows up to the resumed step (later ones are redone) and their best."""

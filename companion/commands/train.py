@@ -36,5 +36,7 @@ def run(args: argparse.Namespace) -> int:
               f"into {cfg.output_dir}")
     final = trainer.fit(resume=args.resume)
     if final is not None:
-        print(f"wrote {final} and {trainer.output / 'last.pt'}; metrics in {trainer.output / 'metrics.csv'}")
+        curves = trainer.output / "curves.png"
+        print(f"wrote {final} and {trainer.output / 'last.pt'}; metrics in {trainer.output / 'metrics.csv'}"
+              + (f", curves in {curves}" if curves.exists() else ""))
     return 0
