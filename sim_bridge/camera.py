@@ -175,8 +175,10 @@ class Camera:
         distractor_boxes = []
         for obj in world.distractors:
             placed = self._object_quad(obj, t, pose, R)
-            if placed is not None and (box := self._quad_box(*placed)) is not None:
-                distractor_boxes.append(box)
+            if placed is not None:
+                cx0, cy0, _, quad = placed
+                if (box := self._quad_box(cx0, cy0, quad)) is not None:
+                    distractor_boxes.append(box)
         target_mask = np.zeros((cfg.height, cfg.width), np.uint8)
         placed = self._object_quad(world.target, t, pose, R)
         if placed is not None:
@@ -219,7 +221,7 @@ class Camera:
         return cx0, cy0, dst, quad
 
     @staticmethod
-    def _quad_box(cx0: int, cy0: int, dst: np.ndarray, quad: np.ndarray) -> tuple[float, float, float, float] | None:
+    def _quad_box(cx0: int, cy0: int, quad: np.ndarray) -> tuple[float, float, float, float] | None:
         ys, xs = np.nonzero(quad)
         if xs.size == 0:
             return None
@@ -241,7 +243,7 @@ class Camera:
         roi[quad > 0] = patch[quad > 0]
         if mask is not None:
             mask[cy0:cy0 + quad.shape[0], cx0:cx0 + quad.shape[1]] |= quad
-        return self._quad_box(*placed)
+        return self._quad_box(cx0, cy0, quad)
 
     def _projected_area(self, obj, t: float, pose: Pose, R: np.ndarray) -> float:
         """Area of the target's quad in the image plane, including parts outside the frame."""

@@ -7,7 +7,7 @@ import cv2
 import pytest
 
 from training.config import DataConfig, DatasetSpec, LossConfig, OptimConfig, TrainConfig, ValidationConfig
-from training.plots import _read_rows, training_curves_figure, training_curves_plot
+from training.plots import read_csv_rows, training_curves_figure, training_curves_plot
 from training.trainer import Trainer
 
 
@@ -31,7 +31,7 @@ def test_a_validated_run_writes_curves_with_the_validation_panel(tmp_path):
     Trainer(tiny(tmp_path, every=2)).fit()
     image = cv2.imread(str(tmp_path / "curves.png"))
     assert image is not None and image.shape[1] > image.shape[0] * 2  # three panels side by side
-    metrics, validation = _read_rows(tmp_path / "metrics.csv"), _read_rows(tmp_path / "validation.csv")
+    metrics, validation = read_csv_rows(tmp_path / "metrics.csv"), read_csv_rows(tmp_path / "validation.csv")
     fig = training_curves_figure(metrics, validation)
     assert len(fig.axes) == 3
     assert lines(fig.axes[0])["loss"] == pytest.approx([r["loss"] for r in metrics])
@@ -48,7 +48,7 @@ def test_a_run_without_validation_draws_two_panels_and_a_fresh_run_replaces_the_
     Trainer(tiny(tmp_path, every=0)).fit()
     second = cv2.imread(str(tmp_path / "curves.png"))
     assert second is not None and second.shape[1] < first.shape[1]  # two panels: no stale validation
-    assert len(training_curves_figure(_read_rows(tmp_path / "metrics.csv"), []).axes) == 2
+    assert len(training_curves_figure(read_csv_rows(tmp_path / "metrics.csv"), []).axes) == 2
 
 
 def test_an_empty_metrics_file_is_a_clear_error(tmp_path):

@@ -36,7 +36,8 @@ def success_and_precision_plot(scores: dict[str, AggregateScore], title: str, pa
     return path
 
 
-def _read_rows(path: Path) -> list[dict[str, float]]:
+def read_csv_rows(path: Path) -> list[dict[str, float]]:
+    """A numeric CSV (metrics.csv, validation.csv) as one dict per row; empty cells are left out."""
     with open(path, newline="") as fh:
         return [{k: float(v) for k, v in row.items() if v not in ("", None)} for row in csv.DictReader(fh)]
 
@@ -70,10 +71,10 @@ def training_curves_figure(metrics: list[dict[str, float]], validation: list[dic
 
 def training_curves_plot(metrics_csv: Path, validation_csv: Path | None, path: Path) -> Path:
     """`training_curves_figure` from a run's metrics.csv (and validation.csv where there is one)."""
-    metrics = _read_rows(metrics_csv)
+    metrics = read_csv_rows(metrics_csv)
     if not metrics:
         raise ValueError(f"{metrics_csv} has no rows to plot")
-    validation = _read_rows(validation_csv) if validation_csv is not None and validation_csv.exists() else []
+    validation = read_csv_rows(validation_csv) if validation_csv is not None and validation_csv.exists() else []
     fig = training_curves_figure(metrics, validation)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
