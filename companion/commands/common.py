@@ -78,3 +78,34 @@ def emit_json(data: Any, out: str | None, to_stdout: bool) -> None:
         Path(out).write_text(text + "\n")
     if to_stdout:
         sys.stdout.write(text + "\n")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'A-B' (inclusive) or a comma list of integers."""
+    try:
+        if "-" in text:
+            a, b = (int(v) for v in text.split("-", 1))
+            return list(range(a, b + 1))
+        return [int(v) for v in text.split(",") if v]
+    except ValueError:
+        raise CommandError(f"--seeds must be A-B or a comma list of integers, got {text!r}") from None
+
+
+def benchmark_sequences(dataset: str, root: str | None, names_csv: str | None, seeds: str, frames: int) -> list:
+    """The sequences `statrack eval` and `statrack probe` run on: generated ones (synthetic,
+    rendered) by seed, or a benchmark folder's, optionally a comma-separated subset."""
+    from training.datasets.benchmarks import load_benchmark, rendered_sequences, synthetic_sequences
+
+    names = [s for s in (names_csv or "").split(",") if s] or None
+    if dataset in ("synthetic", "rendered"):
+        make = synthetic_sequences if dataset == "synthetic" else rendered_sequences
+        sequences = make(parse_seeds(seeds), frames)
+        if names:
+            sequences = [s for s in sequences if s.name in names]
+    else:
+        if not root:
+            raise CommandError(f"--root is required for {dataset}")
+        sequences = load_benchmark(dataset, root, names)
+    if not sequences:
+        raise CommandError("no sequences to evaluate")
+    return sequences

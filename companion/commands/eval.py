@@ -8,7 +8,7 @@ import sys
 
 from tracker.paths import POSTPROCESS
 
-from .common import CommandError
+from .common import CommandError, benchmark_sequences
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -35,33 +35,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _seeds(text: str) -> list[int]:
-    try:
-        if "-" in text:
-            a, b = (int(v) for v in text.split("-", 1))
-            return list(range(a, b + 1))
-        return [int(v) for v in text.split(",") if v]
-    except ValueError:
-        raise CommandError(f"--seeds must be A-B or a comma list of integers, got {text!r}") from None
-
-
 def run(args: argparse.Namespace) -> int:
-    from training.datasets.benchmarks import load_benchmark, rendered_sequences, synthetic_sequences
     from training.evaluate import ResultMismatchError, TrackerSpec, run_benchmark
     from training.report import analyse, table_rows
 
-    names = [s for s in (args.sequences or "").split(",") if s] or None
-    if args.dataset in ("synthetic", "rendered"):
-        make = synthetic_sequences if args.dataset == "synthetic" else rendered_sequences
-        sequences = make(_seeds(args.seeds), args.frames)
-        if names:
-            sequences = [s for s in sequences if s.name in names]
-    else:
-        if not args.root:
-            raise CommandError(f"--root is required for {args.dataset}")
-        sequences = load_benchmark(args.dataset, args.root, names)
-    if not sequences:
-        raise CommandError("no sequences to evaluate")
+    sequences = benchmark_sequences(args.dataset, args.root, args.sequences, args.seeds, args.frames)
     specs = [TrackerSpec(t, None if t.startswith("opencv-") else args.checkpoint, args.mode,
                          postprocess=args.postprocess) for t in args.tracker]
     labels = [s.label for s in specs]
