@@ -5,8 +5,11 @@
 #
 #   statrack train --config configs/train/demo.yaml
 #
-# optim.max_minutes caps the wall time: on a loaded machine the run stops early, cleanly, and
-# the checkpoint's metadata records the steps actually done. optim.cpu_bf16 runs the steps under
+# optim.max_minutes caps the wall time: the schedule has 6,500 steps (13 epochs, lr x0.1 after
+# step 5,500) and the cap stops it wherever 110 minutes end (the shipped v4 stopped at step
+# 6,257, cleanly); the checkpoint's metadata records the steps actually done. Validation every
+# 500 steps (seeds 6000-6009) draws the learning curve and keeps best.pt; it does not change
+# the training stream. optim.cpu_bf16 runs the steps under
 # bf16 autocast (AMX): spike counts k/4 are exact in bf16, and a step is about 1.3x faster.
 model: statrack_demo
 seed: 8
@@ -33,8 +36,10 @@ optim:
   batch_size: 16
   lr: 1.0e-3
   weight_decay: 1.0e-4
-  epochs: 10
-  lr_drop_epoch: 8
+  epochs: 13
+  lr_drop_epoch: 11
   grad_clip: 1.0
   max_minutes: 110
   cpu_bf16: true
+validation:
+  every: 500
