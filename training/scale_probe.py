@@ -169,6 +169,8 @@ def scale_probe_plot(result: ScaleProbeResult, title: str, path: Path) -> Path:
     ax.plot(grid, np.log(grid), color="red", linestyle=":", label="copies the crop (log scale)")
     ax.set(title=f"Scale probe - {title}", xlabel="previous box / true box", ylabel="log(size / true size)",
            xscale="log")
+    ax.set_xticks(scales, labels=[f"{v:g}" for v in scales])
+    ax.minorticks_off()
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
