@@ -6,6 +6,9 @@
 #   synthetic seeds 6000-6029:   AUC 49.1 / precision 73.1   (shipped v2: 71.2 / 88.8)
 # Real precision rose (boat5 13 -> 37, S1606 13 -> 48) but the synthetic benchmark fell far, so
 # it was not shipped. Reproduce: statrack train --config configs/train/demo_lookalike.yaml
+# Run again 2026-12-14 on v4's schedule (optim.epochs=13 optim.lr_drop_epoch=11, 6,500 steps,
+# 106 min): real 44.9 / 85.2 (v4 36.6 / 53.0), synthetic 6000-6029 67.4 / 88.5 (v4 74.0 / 89.7);
+# the same trade as the first run, so still not shipped (README, "a retrain for discrimination").
 model: statrack_demo
 seed: 8
 output_dir: runs/train/demo_lookalike
