@@ -20,7 +20,8 @@ def test_defaults_are_the_papers_recipe():
 
 
 @pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml", "demo.yaml",
-                                  "demo_lookalike.yaml", "demo_grid.yaml", "demo_finetune.yaml"])
+                                  "demo_lookalike.yaml", "demo_lookalike_select.yaml", "demo_grid.yaml",
+                                  "demo_finetune.yaml"])
 def test_shipped_configs_load(name):
     cfg = load_train_config(CONFIGS / name)
     assert cfg.data.datasets and cfg.optim.batch_size > 0
@@ -43,6 +44,21 @@ def test_the_look_alike_experiment_differs_from_the_demo_recipe_only_in_its_data
     v2_schedule = dataclasses.replace(demo.optim, epochs=10, lr_drop_epoch=8)
     assert (v2_schedule, demo.loss, demo.seed, demo.model) == (look_alike.optim, look_alike.loss, look_alike.seed,
                                                                look_alike.model)
+
+
+def test_the_selection_run_holds_out_four_more_aerial_sequences_and_nothing_else_changes():
+    """The recipe comparison is only fair if the selection split is the one difference from the
+    look-alike recipe on v4's schedule, and the four validation sequences stay out as well."""
+    look_alike, select = (load_train_config(CONFIGS / n) for n in ("demo_lookalike.yaml", "demo_lookalike_select.yaml"))
+    validation = set(look_alike.data.datasets[2].exclude)
+    selection = set(select.data.datasets[2].exclude) - validation
+    assert validation <= set(select.data.datasets[2].exclude) and len(selection) == 4
+    assert all(n.startswith(("uav123_10fps_", "uavdt_")) for n in selection)
+    same_data = dataclasses.replace(select.data.datasets[2], exclude=look_alike.data.datasets[2].exclude)
+    assert (select.data.datasets[:2], same_data) == (look_alike.data.datasets[:2], look_alike.data.datasets[2])
+    assert dataclasses.replace(look_alike.optim, epochs=13, lr_drop_epoch=11) == select.optim
+    assert (select.loss, select.seed, select.model, select.validation.every) == (look_alike.loss, look_alike.seed,
+                                                                                 look_alike.model, 500)
 
 
 def test_overrides_reach_nested_and_listed_fields():

@@ -1,7 +1,7 @@
 # The shipped demo model (issue 8): statrack_demo (64/128 inputs, narrow widths) trained from
 # scratch on this 2-core CPU in under 2 hours, on generated sequences (synthetic textures and
 # sim_bridge follow-me renders) plus the real sot-train sequences except four aerial ones that
-# are kept for validation (the same four `statrack eval --benchmark sot-train-val` scores).
+# are kept for validation (the same four the README's `statrack eval --dataset sot-train` scores).
 #
 #   statrack train --config configs/train/demo.yaml
 #
