@@ -21,7 +21,7 @@ def test_defaults_are_the_papers_recipe():
 
 @pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml", "demo.yaml",
                                   "demo_lookalike.yaml", "demo_lookalike_select.yaml", "demo_grid.yaml",
-                                  "demo_finetune.yaml"])
+                                  "demo_finetune.yaml", "demo_split2.yaml", "demo_lookalike_split2.yaml"])
 def test_shipped_configs_load(name):
     cfg = load_train_config(CONFIGS / name)
     assert cfg.data.datasets and cfg.optim.batch_size > 0
@@ -59,6 +59,20 @@ def test_the_selection_run_holds_out_four_more_aerial_sequences_and_nothing_else
     assert dataclasses.replace(look_alike.optim, epochs=13, lr_drop_epoch=11) == select.optim
     assert (select.loss, select.seed, select.model, select.validation.every) == (look_alike.loss, look_alike.seed,
                                                                                  look_alike.model, 500)
+
+
+def test_the_harder_split_pair_differs_only_in_the_recipe_and_holds_out_the_same_eight():
+    demo, look_alike = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_lookalike_select.yaml"))
+    plain, shadowed = (load_train_config(CONFIGS / n) for n in ("demo_split2.yaml", "demo_lookalike_split2.yaml"))
+    held_out = set(plain.data.datasets[2].exclude)
+    assert held_out == set(shadowed.data.datasets[2].exclude) and len(held_out) == 8
+    assert set(demo.data.datasets[2].exclude) <= held_out
+    assert not held_out & (set(look_alike.data.datasets[2].exclude) - set(demo.data.datasets[2].exclude))
+    for base, run in ((demo, plain), (look_alike, shadowed)):
+        same = dataclasses.replace(run.data.datasets[2], exclude=base.data.datasets[2].exclude)
+        assert (run.data.datasets[:2], same, run.optim, run.loss, run.seed) == (
+            base.data.datasets[:2], base.data.datasets[2], base.optim, base.loss, base.seed)
+    assert plain.output_dir != shadowed.output_dir
 
 
 def test_overrides_reach_nested_and_listed_fields():
