@@ -46,6 +46,11 @@ def test_the_look_alike_experiment_differs_from_the_demo_recipe_only_in_its_data
                                                                look_alike.model)
 
 
+def _data_with_exclude(cfg, exclude):
+    """A config's datasets with the real one's exclude list swapped, to compare everything else."""
+    return (*cfg.data.datasets[:2], dataclasses.replace(cfg.data.datasets[2], exclude=exclude))
+
+
 def test_the_selection_run_holds_out_four_more_aerial_sequences_and_nothing_else_changes():
     """The recipe comparison is only fair if the selection split is the one difference from the
     look-alike recipe on v4's schedule, and the four validation sequences stay out as well."""
@@ -54,8 +59,7 @@ def test_the_selection_run_holds_out_four_more_aerial_sequences_and_nothing_else
     selection = set(select.data.datasets[2].exclude) - validation
     assert validation <= set(select.data.datasets[2].exclude) and len(selection) == 4
     assert all(n.startswith(("uav123_10fps_", "uavdt_")) for n in selection)
-    same_data = dataclasses.replace(select.data.datasets[2], exclude=look_alike.data.datasets[2].exclude)
-    assert (select.data.datasets[:2], same_data) == (look_alike.data.datasets[:2], look_alike.data.datasets[2])
+    assert _data_with_exclude(select, look_alike.data.datasets[2].exclude) == look_alike.data.datasets
     assert dataclasses.replace(look_alike.optim, epochs=13, lr_drop_epoch=11) == select.optim
     assert (select.loss, select.seed, select.model, select.validation.every) == (look_alike.loss, look_alike.seed,
                                                                                  look_alike.model, 500)
@@ -69,9 +73,8 @@ def test_the_harder_split_pair_differs_only_in_the_recipe_and_holds_out_the_same
     assert set(demo.data.datasets[2].exclude) <= held_out
     assert not held_out & (set(look_alike.data.datasets[2].exclude) - set(demo.data.datasets[2].exclude))
     for base, run in ((demo, plain), (look_alike, shadowed)):
-        same = dataclasses.replace(run.data.datasets[2], exclude=base.data.datasets[2].exclude)
-        assert (run.data.datasets[:2], same, run.optim, run.loss, run.seed) == (
-            base.data.datasets[:2], base.data.datasets[2], base.optim, base.loss, base.seed)
+        assert _data_with_exclude(run, base.data.datasets[2].exclude) == base.data.datasets
+        assert (run.optim, run.loss, run.seed) == (base.optim, base.loss, base.seed)
     assert plain.output_dir != shadowed.output_dir
 
 
