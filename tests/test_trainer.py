@@ -14,7 +14,7 @@ import torch
 from tracker.checkpoint import CheckpointError
 from tracker.runtime import SpikingTracker
 from training.config import DataConfig, DatasetSpec, LossConfig, OptimConfig, TrainConfig
-from training.trainer import Trainer
+from training.trainer import Trainer, data_label
 
 
 def tiny_config(out, steps=6, workers=0, mi="adaptive", lr=1e-3, batch=4) -> TrainConfig:
@@ -74,6 +74,18 @@ def test_final_model_loads_in_the_runtime_with_its_provenance(tmp_path, rng):
     assert meta["data"] == ["synthetic:50x1.0"] and len(meta["commit"]) > 0
     with pytest.raises(CheckpointError, match="no training state"):
         Trainer(cfg).fit(resume=final)
+
+
+def test_metadata_names_the_held_out_sequences():
+    """Two runs on the same real root with different splits must not carry the same label."""
+    base = DatasetSpec("otb", root="../sot-train", weight=1.5, exclude=("a_1", "b_2"))
+    assert data_label(base) == "otb:../sot-trainx1.5 without a_1,b_2"
+    other = dataclasses.replace(base, exclude=("a_1", "b_2", "c_3"))
+    assert data_label(other) != data_label(base)
+    chosen = DatasetSpec("otb", root="../sot-train", sequences=("c_3",))
+    assert data_label(chosen).endswith(" only c_3")
+    near = DatasetSpec("synthetic", count=4000, near_distractor=0.5)
+    assert data_label(near) == "synthetic:4000x1.0 near 0.5"
 
 
 @pytest.mark.slow

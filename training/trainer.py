@@ -81,10 +81,18 @@ def git_commit() -> str:
         return "unknown"
 
 
-def _data_label(spec: DatasetSpec) -> str:
-    """How a checkpoint's metadata names one training source, e.g. 'synthetic:4000x1.0 near 0.5'."""
+def data_label(spec: DatasetSpec) -> str:
+    """How a checkpoint's metadata names one training source, e.g. 'synthetic:4000x1.0 near 0.5'
+    or 'otb:../sot-trainx1.5 without a,b'. The held-out sequences are part of the name: two
+    checkpoints trained on the same root with different splits must not read alike."""
     label = f"{spec.kind}:{spec.root or spec.count}x{spec.weight}"
-    return label + (f" near {spec.near_distractor}" if spec.near_distractor else "")
+    if spec.near_distractor:
+        label += f" near {spec.near_distractor}"
+    if spec.sequences is not None:
+        label += " only " + ",".join(spec.sequences)
+    if spec.exclude:
+        label += " without " + ",".join(spec.exclude)
+    return label
 
 
 def _val_label(cfg: TrainConfig) -> dict[str, str]:
@@ -185,7 +193,7 @@ class Trainer:
     # -- checkpoints -------------------------------------------------------------------------
     def _metadata(self) -> dict[str, Any]:
         return {"name": self.model_config.name, "train_config": self.cfg.to_dict(), "seed": self.cfg.seed,
-                "steps": self.step, "data": [_data_label(d) for d in self.cfg.data.datasets],
+                "steps": self.step, "data": [data_label(d) for d in self.cfg.data.datasets],
                 "commit": self.commit, "world_size": self.dist.world_size,
                 "initialised_from": self.init_meta, "weight_grid": self.cfg.optim.weight_grid}
 
