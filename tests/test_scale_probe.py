@@ -14,7 +14,7 @@ from tests.test_runtime import steered_model
 from tracker.factory import create_tracker
 from tracker.runtime import RuntimeConfig, SpikingTracker
 from training.datasets.benchmarks import BenchmarkSequence, synthetic_sequences
-from training.scale_probe import follow_slope, probe_scales, raw_runtime, scaled_box
+from training.scale_probe import DEFAULT_SCALES, follow_slope, probe_scales, raw_runtime, scaled_box
 
 
 class _Frames:
@@ -93,3 +93,10 @@ def test_cli_writes_report_and_plot(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "companion.cli", "probe", "--tracker", "opencv-mil"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "OpenCV trackers have none" in bad.stderr
+
+
+def test_cli_default_scales_are_the_probes():
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "probe", "--tracker", "statrack_tiny",
+                           "--seeds", "7000", "--frames", "2", "--json"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert tuple(r["scale"] for r in json.loads(proc.stdout)["rows"]) == DEFAULT_SCALES

@@ -136,20 +136,17 @@ def probe_scales(tracker: SpikingTracker, sequences: list[BenchmarkSequence], sc
                     skipped += 1
                     continue
                 samples[s].append(_errors(np.asarray(result.box, dtype=np.float64), gt[i]))
-    rows = []
-    for s in scales:
-        if not samples[s]:
-            continue
-        arr = np.asarray(samples[s])
-        rows.append(ScaleProbeRow(scale=float(s), samples=len(arr), size_error=float(arr[:, 0].mean()),
-                                  size_error_q25=float(np.percentile(arr[:, 0], 25)),
-                                  size_error_q75=float(np.percentile(arr[:, 0], 75)),
-                                  aspect_error=float(arr[:, 1].mean()), centre_error=float(np.median(arr[:, 2])),
-                                  iou=float(arr[:, 3].mean())))
+    arrays = {s: np.asarray(samples[s], dtype=np.float64).reshape(-1, 4) for s in scales}
+    rows = [ScaleProbeRow(scale=float(s), samples=len(arr), size_error=float(arr[:, 0].mean()),
+                          size_error_q25=float(np.percentile(arr[:, 0], 25)),
+                          size_error_q75=float(np.percentile(arr[:, 0], 75)),
+                          aspect_error=float(arr[:, 1].mean()), centre_error=float(np.median(arr[:, 2])),
+                          iou=float(arr[:, 3].mean()))
+            for s, arr in arrays.items() if len(arr)]
     if not rows:
         raise ValueError("no search could be probed: every scaled box left the frame")
-    log_scales = np.concatenate([np.full(len(samples[s]), math.log(s)) for s in scales])
-    errors = np.concatenate([np.asarray(samples[s])[:, 0] if samples[s] else np.empty(0) for s in scales])
+    log_scales = np.concatenate([np.full(len(arr), math.log(s)) for s, arr in arrays.items()])
+    errors = np.concatenate([arr[:, 0] for arr in arrays.values()])
     return ScaleProbeResult(rows, follow_slope(log_scales, errors), len(sequences), skipped)
 
 

@@ -36,8 +36,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", default="7000-7015", help="synthetic / rendered: seed range A-B or list (default "
                    "7000-7015, seeds no shipped recipe trains or benchmarks on)")
     p.add_argument("--frames", type=int, default=11, help="synthetic / rendered: frames per sequence (default 11)")
-    p.add_argument("--scales", default=",".join(f"{s:g}" for s in (0.7, 0.85, 1.0, 1.2, 1.4)),
-                   help="previous-box scales to search at, relative to the true box")
+    p.add_argument("--scales", help="comma list of previous-box scales to search at, relative to the true box "
+                   "(default: training.scale_probe.DEFAULT_SCALES, 0.7 to 1.4)")
     p.add_argument("--mode", choices=["integer", "spikes"], default="integer")
     p.add_argument("--out", help="folder for probe.json and scale_probe.png")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -47,9 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from tracker.factory import create_tracker
     from tracker.runtime import RuntimeConfig, SpikingTracker
-    from training.scale_probe import probe_scales, raw_runtime, scale_probe_plot
+    from training.scale_probe import DEFAULT_SCALES, probe_scales, raw_runtime, scale_probe_plot
 
-    scales = _scales(args.scales)
+    scales = _scales(args.scales) if args.scales is not None else DEFAULT_SCALES
     if args.tracker.startswith("opencv-"):
         raise CommandError("the scale probe reads a spiking tracker's network; OpenCV trackers have none")
     tracker = create_tracker(args.tracker, args.checkpoint, raw_runtime(RuntimeConfig(mode=args.mode)))
