@@ -113,3 +113,34 @@ def test_the_grid_fine_tune_starts_from_the_demo_model_with_its_data():
     assert grid.init_from == demo.output_dir + "/model.pt" and demo.init_from is None
     assert grid.optim.weight_grid and not demo.optim.weight_grid
     assert grid.data == demo.data and grid.model == demo.model
+
+
+def test_a_derived_config_inherits_its_base_and_changes_only_what_it_states(tmp_path):
+    (tmp_path / "base.yaml").write_text(
+        "model: statrack_tiny\nseed: 4\noptim: {lr: 0.01, epochs: 3}\n"
+        "data:\n  datasets:\n    - {kind: synthetic, count: 10}\n    - {kind: synthetic, count: 20, first_seed: 50}\n")
+    (tmp_path / "sub").mkdir()
+    derived = tmp_path / "sub" / "derived.yaml"
+    derived.write_text("base: ../base.yaml\noptim: {epochs: 5}\ndata.datasets.1.weight: 2.0\n")
+    base, child = load_train_config(tmp_path / "base.yaml"), load_train_config(derived)
+    assert child.optim.epochs == 5 and child.optim.lr == 0.01 and child.seed == 4  # mappings merge
+    assert child.data.datasets[1].weight == 2.0 and child.data.datasets[1].first_seed == 50
+    assert dataclasses.replace(child, optim=base.optim, data=base.data) == base
+    # the command line still wins over both files
+    assert load_train_config(derived, ["optim.epochs=7"]).optim.epochs == 7
+    # a list written out replaces the base's list whole
+    derived.write_text("base: ../base.yaml\ndata:\n  datasets:\n    - {kind: synthetic, count: 30}\n")
+    assert [d.count for d in load_train_config(derived).data.datasets] == [30]
+
+
+@pytest.mark.parametrize("text,message", [
+    ("base: missing.yaml\n", "not found: .*missing.yaml \\(the base of"),
+    ("base: loop.yaml\n", "cycle"),
+    ("base: [a.yaml]\n", "base must be the path"),
+    ("base: ok.yaml\ndata.datasets.3.weight: 1\n", "loop.yaml: override data.datasets.3.weight"),
+])
+def test_bad_base_configs_are_refused_clearly(tmp_path, text, message):
+    (tmp_path / "ok.yaml").write_text("model: statrack_tiny\ndata:\n  datasets:\n    - {kind: synthetic}\n")
+    (tmp_path / "loop.yaml").write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        load_train_config(tmp_path / "loop.yaml")

@@ -206,20 +206,57 @@ def _set_dotted(data: dict, dotted: str, value: Any) -> None:
             raise ConfigError(f"override {dotted}: {keys[depth - 1]} is not a section")
 
 
+def _merge(base: dict, override: dict) -> dict:
+    """`override` laid over `base`: mappings merge key by key, anything else (lists included,
+    so a derived config restates `data.datasets` whole) replaces."""
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _read_yaml(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """One config file with its `base:` chain resolved. An experiment config names the recipe it
+    varies (`base: demo.yaml`, relative to its own folder) and states only what differs, so that
+    the difference is what a reader sees. A key with dots (`data.datasets.0.weight: 2.5`) is set
+    the way a command-line override is, after the merge, which is how one item of a list
+    changes without restating the list."""
+    if not path.is_file():
+        raise ConfigError(f"training config not found: {path}"
+                          + (f" (the base of {chain[-1]})" if chain else ""))
+    resolved = path.resolve()
+    if resolved in chain:
+        raise ConfigError(f"{path}: base configs form a cycle: {' -> '.join(str(p) for p in (*chain, resolved))}")
+    try:
+        loaded = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path} is not valid YAML: {exc}") from None
+    if not isinstance(loaded, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping")
+    base = loaded.pop("base", None)
+    dotted = {key: loaded.pop(key) for key in [k for k in loaded if isinstance(k, str) and "." in k]}
+    if base is not None:
+        if not isinstance(base, str) or not base:
+            raise ConfigError(f"{path}: base must be the path of another training config, got {base!r}")
+        loaded = _merge(_read_yaml(path.parent / base, (*chain, resolved)), loaded)
+    for key, value in dotted.items():
+        try:
+            _set_dotted(loaded, key, value)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
+    return loaded
+
+
 def load_train_config(path: str | Path | None = None, overrides: list[str] | None = None) -> TrainConfig:
-    """Read a YAML file (or the defaults) and apply `key.sub=value` overrides (values parsed as YAML)."""
+    """Read a YAML file (or the defaults), its `base:` configs first, and apply `key.sub=value`
+    overrides (values parsed as YAML)."""
     data: dict[str, Any] = {}
     if path is not None:
         path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"training config not found: {path}")
-        try:
-            loaded = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{path} is not valid YAML: {exc}") from None
-        if not isinstance(loaded, dict):
-            raise ConfigError(f"{path}: the top level must be a mapping")
-        data = loaded
+        data = _read_yaml(path)
     for item in overrides or []:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like section.key=value")
