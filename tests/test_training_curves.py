@@ -58,3 +58,14 @@ def test_an_empty_metrics_file_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="no rows to plot"):
         training_curves_plot(path, None, tmp_path / "curves.png")
     assert not (tmp_path / "curves.png").exists()
+
+
+def test_a_resumed_run_whose_plot_fails_does_not_claim_the_earlier_plot(tmp_path):
+    first = Trainer(tiny(tmp_path, every=0))
+    first.fit()
+    assert first.curves == tmp_path / "curves.png" and first.curves.is_file()
+    (tmp_path / "curves.png").unlink()
+    (tmp_path / "curves.png").mkdir()  # the plot cannot be written there
+    resumed = Trainer(tiny(tmp_path, every=0))
+    assert resumed.fit(resume=tmp_path / "last.pt") == tmp_path / "model.pt"
+    assert resumed.curves is None

@@ -140,6 +140,7 @@ class Trainer:
         self._best_auc = float("-inf")
         self._validated_step = -1
         self.commit = git_commit()  # the code that trains, not whatever is checked out when it ends
+        self.curves: Path | None = None  # curves.png once this run has drawn it
         self.output = Path(cfg.output_dir)
         on_cpu = self.device.type == "cpu"
         self.use_amp = (o.amp and self.device.type == "cuda") or (o.cpu_bf16 and on_cpu)
@@ -299,6 +300,7 @@ class Trainer:
         except Exception as exc:  # noqa: BLE001 - the checkpoints are written; the plot is a convenience
             log.warning("no training curves plot: %s: %s", type(exc).__name__, exc)
             return
+        self.curves = path
         log.info("wrote %s", path)
 
     def _resume_validation(self) -> None:

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
               f"into {cfg.output_dir}")
     final = trainer.fit(resume=args.resume)
     if final is not None:
-        curves = trainer.output / "curves.png"
+        # Only a plot this run drew: a resumed run's folder may hold an earlier segment's.
         print(f"wrote {final} and {trainer.output / 'last.pt'}; metrics in {trainer.output / 'metrics.csv'}"
-              + (f", curves in {curves}" if curves.exists() else ""))
+              + (f", curves in {trainer.curves}" if trainer.curves is not None else ""))
     return 0
