@@ -9,6 +9,7 @@ from tracker.config import ConfigError
 from training.config import LossConfig, TrainConfig, load_train_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "train"
+VALIDATION_FOUR = {"uav123_10fps_boat5", "uav123_10fps_car14", "uav123_10fps_person11", "uavdt_S1606"}
 
 
 def test_defaults_are_the_papers_recipe():
@@ -31,7 +32,7 @@ def test_the_second_stage_starts_from_the_demo_model_and_keeps_the_validation_se
     demo, stage = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_finetune.yaml"))
     assert stage.init_from == f"{demo.output_dir}/model.pt" and stage.model == demo.model
     assert stage.output_dir != demo.output_dir
-    assert stage.data.datasets[2].exclude == demo.data.datasets[2].exclude and len(demo.data.datasets[2].exclude) == 4
+    assert set(stage.data.datasets[2].exclude) == VALIDATION_FOUR  # v2's split, the model it started from
     assert stage.optim.max_minutes <= 28  # demo.yaml took 91.9 min: both stages inside 2 hours
 
 
@@ -112,7 +113,17 @@ def test_the_grid_fine_tune_starts_from_the_demo_model_with_its_data():
     demo, grid = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_grid.yaml"))
     assert grid.init_from == demo.output_dir + "/model.pt" and demo.init_from is None
     assert grid.optim.weight_grid and not demo.optim.weight_grid
-    assert grid.data == demo.data and grid.model == demo.model
+    # v2's data: only the four validation sequences held out (v5 also holds out the harder split)
+    assert set(grid.data.datasets[2].exclude) == VALIDATION_FOUR
+    assert _data_with_exclude(grid, demo.data.datasets[2].exclude) == demo.data.datasets
+    assert grid.model == demo.model
+
+
+def test_the_shipped_recipe_is_the_split_2_run_and_keeps_the_validation_four_out():
+    """v5 was trained through demo_split2.yaml; demo.yaml must reproduce it, output folder aside."""
+    demo, split2 = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_split2.yaml"))
+    assert dataclasses.replace(split2, output_dir=demo.output_dir) == demo
+    assert VALIDATION_FOUR <= set(demo.data.datasets[2].exclude)
 
 
 def test_a_derived_config_inherits_its_base_and_changes_only_what_it_states(tmp_path):
