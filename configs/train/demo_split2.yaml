@@ -1,10 +1,11 @@
-# An experiment for choosing between recipes on real footage, not the shipped model: v4's recipe
-# (configs/train/demo.yaml)
-# with the harder selection split held out of training as well as the four validation
-# sequences: bike1, group3_2, truck4_1 and wakeboard5, the 100-frame aerial training sequences
-# where OpenCV MIL keeps the target within 20 px in under 85% of frames (picked by the OpenCV
-# trackers alone, docs/demo-model-experiments.md). demo_split2.yaml and
-# demo_lookalike_split2.yaml differ only in the recipe, so the pair compares both unseen.
+# The run that produced the shipped v5 (2026-12-14): v4's recipe with the harder selection split
+# held out of training as well as the four validation sequences: bike1, group3_2, truck4_1 and
+# wakeboard5, the 100-frame aerial training sequences where OpenCV MIL keeps the target within
+# 20 px in under 85% of frames (picked by the OpenCV trackers alone,
+# docs/demo-model-experiments.md). configs/train/demo.yaml now resolves to the same config
+# (output folder aside; a test pins it); this file stays as the first half of the recipe
+# comparison, kept standalone so that a later change to demo.yaml cannot rewrite it.
+# demo_lookalike_split2.yaml is this file plus the look-alike recipe.
 # Reproduce: statrack train --config configs/train/demo_split2.yaml
 model: statrack_demo
 seed: 8
