@@ -22,7 +22,8 @@ def test_defaults_are_the_papers_recipe():
 
 @pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml", "demo.yaml",
                                   "demo_lookalike.yaml", "demo_lookalike_select.yaml", "demo_grid.yaml",
-                                  "demo_finetune.yaml", "demo_split2.yaml", "demo_lookalike_split2.yaml"])
+                                  "demo_finetune.yaml", "demo_split2.yaml", "demo_lookalike_split2.yaml",
+                                  "demo_seed2.yaml"])
 def test_shipped_configs_load(name):
     cfg = load_train_config(CONFIGS / name)
     assert cfg.data.datasets and cfg.optim.batch_size > 0
@@ -124,6 +125,12 @@ def test_the_shipped_recipe_is_the_split_2_run_and_keeps_the_validation_four_out
     demo, split2 = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_split2.yaml"))
     assert dataclasses.replace(split2, output_dir=demo.output_dir) == demo
     assert VALIDATION_FOUR <= set(demo.data.datasets[2].exclude)
+
+
+def test_the_second_seed_run_is_the_shipped_recipe_with_only_the_seed_changed():
+    demo, seed2 = (load_train_config(CONFIGS / n) for n in ("demo.yaml", "demo_seed2.yaml"))
+    assert seed2.seed != demo.seed and seed2.output_dir != demo.output_dir
+    assert dataclasses.replace(seed2, seed=demo.seed, output_dir=demo.output_dir) == demo
 
 
 def test_a_derived_config_inherits_its_base_and_changes_only_what_it_states(tmp_path):
