@@ -20,10 +20,7 @@ def test_defaults_are_the_papers_recipe():
     assert (cfg.loss.lambda_base, cfg.loss.beta, cfg.loss.eta) == (0.1, 0.05, 10.0)
 
 
-@pytest.mark.parametrize("name", ["statrack.yaml", "statrack_s.yaml", "synthetic_small.yaml", "demo.yaml",
-                                  "demo_lookalike.yaml", "demo_lookalike_select.yaml", "demo_grid.yaml",
-                                  "demo_finetune.yaml", "demo_split2.yaml", "demo_lookalike_split2.yaml",
-                                  "demo_seed2.yaml"])
+@pytest.mark.parametrize("name", sorted(p.name for p in CONFIGS.glob("*.yaml")))
 def test_shipped_configs_load(name):
     cfg = load_train_config(CONFIGS / name)
     assert cfg.data.datasets and cfg.optim.batch_size > 0
