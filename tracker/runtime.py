@@ -5,7 +5,8 @@ Each frame: crop the search region at factor 4 around the previous box, run the 
 multiply the score map by a Hanning window, take the argmax, map the box back to the frame
 and clip it. Slot 1 holds the initial template for the whole video; slot 2 is replaced every
 `update_interval` frames by a crop at the predicted box when the score exceeds
-`update_threshold` (paper §3.5: T_u = 25, tau = 0.7).
+`update_threshold` (paper §3.5: T_u = 25, tau = 0.7) and the box still overlaps the box it was
+searched around (`update_min_iou`): a one-frame jump to a look-alike must not become a template.
 
 Beyond OSTrack, by default (`RuntimeConfig.size_lr`, `lost_score`): the box size is damped by
 score and a box scored below `lost_score` is not taken, because a small model's one bad frame
@@ -24,7 +25,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from .base import TrackerInputError, TrackResult, clip_box, validate_box, validate_frame
+from .base import TrackerInputError, TrackResult, clip_box, iou, validate_box, validate_frame
 from .crops import CropWindow, crop, crop_window
 from .head import decode_boxes
 from .model import STATrack
@@ -47,6 +48,14 @@ class RuntimeConfig:
     template_factor: float = 2.0
     update_interval: int = 25
     update_threshold: float = 0.7
+    # The paper's rule takes any confident box as the new template. A small model can answer one
+    # frame, confidently, on a look-alike beside the target; with that crop in slot 2 the
+    # look-alike matches as well as the target and the track goes over to it for good (the demo
+    # mission's second crossing, 3 update phases in 25). So slot 2 is refreshed only from a box
+    # whose IoU with the box it searched around (the previous answer, or the caller's
+    # prediction in update_near) is at least this: the target moves a few pixels per frame, a
+    # switch moves a box width. 0 is the paper's rule.
+    update_min_iou: float = 0.5
     hanning_window: bool = True
     clip_margin: float = 10.0
     mode: SpikeMode = "integer"
@@ -85,6 +94,8 @@ class RuntimeConfig:
             raise ValueError("crop factors must be positive")
         if self.update_interval < 1:
             raise ValueError(f"update_interval must be >= 1, got {self.update_interval}")
+        if not 0.0 <= self.update_min_iou < 1.0:
+            raise ValueError(f"update_min_iou must be in [0, 1), got {self.update_min_iou}")
         if self.mode not in ("integer", "spikes"):
             raise ValueError(f"mode must be 'integer' or 'spikes', got {self.mode!r}")
         if self.backend not in ("torch", "onnxruntime", "onnxruntime-int8"):
@@ -310,8 +321,9 @@ class SpikingTracker:
                                timing_ms=self._timing(start, t_pre, t_net))
         if self.config.size_lr is not None:
             predicted = self._damped_size(predicted, score, width, height)
-        self._box = predicted
-        if self._frame_index % self.config.update_interval == 0 and score > self.config.update_threshold:
+        searched, self._box = self._box, predicted
+        if (self._frame_index % self.config.update_interval == 0 and score > self.config.update_threshold
+                and iou(predicted, searched) >= self.config.update_min_iou):
             self._template2, _ = self._crop_tensor(frame, predicted, self.config.template_factor,
                                                    self.model.config.template_size)
         return TrackResult(tuple(float(v) for v in predicted), score, valid=True,
