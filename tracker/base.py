@@ -25,9 +25,7 @@ class TrackResult:
 
     box: (x, y, w, h) pixels, always finite and inside the frame.
     score: confidence in [0, 1]; 0 when the network output was unusable.
-    valid: False when the tracker has no answer for this frame and kept its previous box: the
-        network produced NaN/inf, the target was not found (spiking tracker: score below
-        lost_score), or the OpenCV tracker failed. The box is then where it looks, not a sighting.
+    valid: False when the network produced NaN/inf and the previous box was kept.
     timing_ms: per-stage wall times ('preprocess', 'network', 'postprocess', 'total').
     """
 

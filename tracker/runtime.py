@@ -315,12 +315,9 @@ class SpikingTracker:
         predicted = clip_box(window.to_frame(box_norm), width, height, self.config.clip_margin)
         score = float(min(max(raw_score, 0.0), 1.0))
         if score < self.config.lost_score:  # not found: keep looking where it was, at its size
-            # valid=False: the kept box is where the tracker looks, not where it saw the target.
-            # A caller that took it as a measurement would follow a point fixed in the image,
-            # i.e. fixed to the camera: the demo mission's seed 1 chased one at 12 m/s.
             kept = clip_box(self._box, width, height, self.config.clip_margin)
             self._box = kept
-            return TrackResult(tuple(float(v) for v in kept), score, valid=False,
+            return TrackResult(tuple(float(v) for v in kept), score, valid=True,
                                timing_ms=self._timing(start, t_pre, t_net))
         if self.config.size_lr is not None:
             predicted = self._damped_size(predicted, score, width, height)
