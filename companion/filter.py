@@ -4,8 +4,7 @@
   box, coasts through short losses, predicts where to look.
 - `GroundFilter`: ground-plane constant-velocity filter on (north, east, v_north, v_east),
   fed by the camera model; its velocity is the controller's feed-forward.
-Measurements are gated by tracker score and by Mahalanobis distance to the prediction; a box
-far from the box filter's prediction must also agree with the tracker's previous box.
+Measurements are gated by tracker score and by Mahalanobis distance to the prediction.
 """
 
 from __future__ import annotations
@@ -17,22 +16,11 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
-from tracker.base import iou
-
 
 @dataclass(frozen=True)
 class FilterConfig:
     min_score: float = 0.3
     gate_mahalanobis: float = 4.0  # chi-like distance: sqrt(y^T S^-1 y)
-    # Box filter: a box farther than this from the prediction (but inside the 2 x gate_mahalanobis
-    # gate) is taken only when the tracker's previous box agrees with it (IoU >= 0.5): a track
-    # the box moved along, not a one-frame jump. A look-alike beside the target wins single frames
-    # when the target's score dips; coasting through the "not found" frames around them, the
-    # filter had opened its gate wide enough to take one 70 px away after half a second (7.5
-    # sigma; the demo mission's second crossing). Boxes leaving an occluder are as far from the
-    # prediction (up to 8.7 sigma in those flights) but move there frame by frame, so they cost
-    # one frame. Other boxes on the target stay below 3 (p99.9). math.inf turns the rule off.
-    box_confirm_mahalanobis: float = 4.0
     box_measurement_px: float = 6.0
     box_accel_px: float = 60.0
     ground_measurement_m: float = 1.5
@@ -99,7 +87,6 @@ class BoxFilter(_CVFilter):
     def __init__(self, cfg: FilterConfig | None = None) -> None:
         self.cfg = cfg or FilterConfig()
         super().__init__(4, self.cfg.box_measurement_px, self.cfg.box_accel_px)
-        self._previous_box: tuple[float, float, float, float] | None = None  # the tracker's last box, taken or not
 
     def update(self, box: tuple[float, float, float, float], score: float, t: float) -> bool:
         """Fuse a tracker box if confident and consistent; returns whether it was accepted."""
@@ -107,17 +94,11 @@ class BoxFilter(_CVFilter):
         z = np.array([x + w / 2, y + h / 2, w, h], dtype=float)
         if not np.isfinite(z).all() or not math.isfinite(score) or w <= 0 or h <= 0:
             return False
-        previous, self._previous_box = self._previous_box, tuple(float(v) for v in box)
         if not self.initialised:
             self.reset(z, t)
             return True
         self.predict_to(t)
-        if score < self.cfg.min_score:
-            return False
-        distance = _gate(self.kf, z)
-        if distance > self.cfg.gate_mahalanobis * 2:
-            return False
-        if distance > self.cfg.box_confirm_mahalanobis and (previous is None or iou(box, previous) < 0.5):
+        if score < self.cfg.min_score or _gate(self.kf, z) > self.cfg.gate_mahalanobis * 2:
             return False
         self.kf.update(z)
         self.last_update = t

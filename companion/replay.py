@@ -72,9 +72,7 @@ class ReplayResult:
 def build_pipeline(config: dict) -> FollowPipeline:
     try:
         mission, camera = config["mission"], config["camera"]
-        # runs recorded before search guidance flew unguided, and before the box filter's
-        # confirmation rule (2026-12-14) without it: their setpoints replay exactly
-        filter_cfg = {"guide_tracker": False, "box_confirm_mahalanobis": math.inf, **mission["filter"]}
+        filter_cfg = {"guide_tracker": False, **mission["filter"]}  # runs recorded before guidance flew unguided
         return FollowPipeline(CameraModel(**camera), FollowConfig(**mission["follow"]),
                               SafetyConfig(**mission["safety"]), FilterConfig(**filter_cfg))
     except (KeyError, TypeError, ValueError) as exc:
