@@ -1,6 +1,6 @@
 """Does a look-alike take the track over? Every template-update phase, replayed offline.
 
-    python benchmarks/bench_template_phases.py FLIGHT.mcap [--start 70] [--end 85] [--min-iou 0,0.5] [--confirm 4]
+    python benchmarks/bench_template_phases.py FLIGHT.mcap [--start 70] [--end 85] [--min-iou 0,0.5]
 
 The demo mission's look-alike passes the target twice (40 s and about 73 s); at the second pass
 the tracker answers one or two frames on it, confidently. Slot 2 of the template list is
@@ -8,8 +8,7 @@ refreshed every `update_interval` (25) frames, so whether one of those frames be
 depends on where the 25-frame cycle stands, which thread timing decides run to run. This script
 reruns the recorded frames through the shipped tracker and the mission's own box filter and
 search guidance (as `statrack replay --tracker demo` does; the filters with today's defaults,
-whatever the recording flew; `--confirm inf` turns the box filter's confirmation rule off),
-takes a snapshot at --start, and from
+whatever the recording flew), takes a snapshot at --start, and from
 it replays --start..--end once per phase of the update cycle, for each `update_min_iou` given
 (0 is the paper's rule: any confident box becomes the template; 0.5 the default). It prints,
 per phase, the IoU with the target and with the look-alike over the last 20 frames and how many
@@ -85,8 +84,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--end", type=float, default=85.0)
     parser.add_argument("--min-iou", default="0,0.5", help="update_min_iou settings to compare, comma-separated")
     parser.add_argument("--phases", help="comma-separated phases to replay (default: the whole cycle)")
-    parser.add_argument("--confirm", type=float, default=FilterConfig().box_confirm_mahalanobis,
-                        help="FilterConfig.box_confirm_mahalanobis (inf: off, as flown before 2026-12-14)")
     args = parser.parse_args(argv)
     try:
         settings = [float(v) for v in args.min_iou.split(",")]
@@ -102,8 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     window = [e for e in frames if e["topic"] == "/companion/measurement" and not e["initial"]
               and args.start <= float(e["capture_time"]) - t0 < args.end]
     # the flight's camera, controller and governor; the box and ground filters as they are now
-    current_filter = {**rec.config, "mission": {**rec.config["mission"], "filter": asdict(
-        FilterConfig(box_confirm_mahalanobis=args.confirm))}}
+    current_filter = {**rec.config, "mission": {**rec.config["mission"], "filter": asdict(FilterConfig())}}
     cycle = RuntimeConfig().update_interval
     phases = [int(v) for v in args.phases.split(",")] if args.phases else list(range(cycle))
     summary = {}
@@ -115,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             _step(rec, tracker, pipeline, ev, t0)
         state = _snapshot(tracker)
         lost = 0
-        print(f"update_min_iou {min_iou}, box_confirm_mahalanobis {args.confirm}: snapshot at {args.start:.1f} s "
+        print(f"update_min_iou {min_iou}: snapshot at {args.start:.1f} s "
               f"(frame {state['_frame_index']}), replaying to {args.end:.1f} s for {len(phases)} of the {cycle} phases",
               flush=True)
         for phase in phases:
@@ -133,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         summary[min_iou] = lost
     print()
     for min_iou, lost in summary.items():
-        print(f"update_min_iou {min_iou}, box_confirm_mahalanobis {args.confirm}: {lost} of {len(phases)} update "
+        print(f"update_min_iou {min_iou}: {lost} of {len(phases)} update "
               f"phases end on the look-alike ({100.0 * lost / len(phases):.0f}%)")
     return 0
 

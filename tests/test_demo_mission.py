@@ -1,9 +1,8 @@
 """`make run`'s mission as a user runs it: the shipped spiking model follows the scripted demo
 scenario (turns, stop-and-go, a look-alike beside the target, a bridge) for 120 s and keeps the
 target in view (issue 8's 95%). The look-alike passes the target twice; before the template
-guard and the box filter's confirmation rule (2026-12-14) the track went over to it in 7 of 50
-replayed update phases and the vehicle followed it out to the geofence
-(benchmarks/bench_template_phases.py)."""
+guard (2026-12-14) the track went over to it in 7 of 50 replayed update phases and the vehicle
+followed it out to the geofence; with it, 1 of 50 (benchmarks/bench_template_phases.py)."""
 
 import json
 import subprocess
