@@ -3,13 +3,13 @@
     python benchmarks/bench_template_phases.py FLIGHT.mcap [--start 70] [--end 85] [--min-iou 0,0.5]
 
 The demo mission's look-alike passes the target twice (40 s and about 73 s); at the second pass
-the tracker answers one or two frames on it, confidently. Slot 2 of the template list is
+the tracker answers frames on it, confidently (single ones or a few in a row). Slot 2 of the template list is
 refreshed every `update_interval` (25) frames, so whether one of those frames becomes a template
 depends on where the 25-frame cycle stands, which thread timing decides run to run. This script
 reruns the recorded frames through the shipped tracker and the mission's own box filter and
 search guidance (as `statrack replay --tracker demo` does; the filters with today's defaults,
-whatever the recording flew), takes a snapshot at --start, and from
-it replays --start..--end once per phase of the update cycle, for each `update_min_iou` given
+whatever the recording flew), takes a snapshot at --start, and from it replays --start..--end
+once per phase of the update cycle, for each `update_min_iou` given
 (0 is the paper's rule: any confident box becomes the template; 0.5 the default). It prints,
 per phase, the IoU with the target and with the look-alike over the last 20 frames and how many
 look-alike boxes the box filter accepted; then, per setting, how many phases of the cycle end on
@@ -44,14 +44,17 @@ from tracker.runtime import RuntimeConfig, runtime_for_path  # noqa: E402
 _STATE = ("_box", "_template1", "_template2", "_frame_index", "_frame_shape")
 
 
+def _copied(value):
+    return value.clone() if hasattr(value, "clone") else copy.copy(value)  # tensors, arrays, tuples, ints
+
+
 def _snapshot(tracker) -> dict:
-    return {name: (v.clone() if hasattr(v, "clone") else copy.copy(v)) for name, v in
-            ((n, getattr(tracker, n)) for n in _STATE)}
+    return {name: _copied(getattr(tracker, name)) for name in _STATE}
 
 
 def _restore(tracker, state: dict) -> None:
     for name, value in state.items():
-        setattr(tracker, name, value.clone() if hasattr(value, "clone") else copy.copy(value))
+        setattr(tracker, name, _copied(value))
 
 
 def _step(rec, tracker, pipeline, ev, t0: float):
@@ -99,14 +102,14 @@ def main(argv: list[str] | None = None) -> int:
     window = [e for e in frames if e["topic"] == "/companion/measurement" and not e["initial"]
               and args.start <= float(e["capture_time"]) - t0 < args.end]
     # the flight's camera, controller and governor; the box and ground filters as they are now
-    current_filter = {**rec.config, "mission": {**rec.config["mission"], "filter": asdict(FilterConfig())}}
+    config_now = {**rec.config, "mission": {**rec.config["mission"], "filter": asdict(FilterConfig())}}
     cycle = RuntimeConfig().update_interval
     phases = [int(v) for v in args.phases.split(",")] if args.phases else list(range(cycle))
     summary = {}
     for min_iou in settings:
         runtime = runtime_for_path("auto", RuntimeConfig(**POSTPROCESS["damped"], update_min_iou=min_iou))
         tracker = create_tracker("demo", None, runtime)
-        pipeline = build_pipeline(current_filter)
+        pipeline = build_pipeline(config_now)
         for ev in before:
             _step(rec, tracker, pipeline, ev, t0)
         state = _snapshot(tracker)
