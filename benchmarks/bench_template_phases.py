@@ -72,7 +72,7 @@ def _step(rec, tracker, pipeline, ev, t0: float):
         return None
     hint = pipeline.search_box(t)
     out = tracker.update(image) if hint is None else tracker.update_near(image, hint)
-    outcome = pipeline.measure(t, tuple(out.box) if out.valid else None, out.score, pose)
+    outcome = pipeline.measure(t, tuple(out.box) if out.valid else None, out.score, pose, found=out.found)
     truth = rec.truth.get(index) or {}
     lookalikes = [d for d in (truth.get("distractor_boxes") or []) if d]
     on_target = iou(out.box, truth["box"]) if truth.get("box") else 0.0

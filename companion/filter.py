@@ -88,8 +88,16 @@ class BoxFilter(_CVFilter):
         self.cfg = cfg or FilterConfig()
         super().__init__(4, self.cfg.box_measurement_px, self.cfg.box_accel_px)
 
-    def update(self, box: tuple[float, float, float, float], score: float, t: float) -> bool:
-        """Fuse a tracker box if confident and consistent; returns whether it was accepted."""
+    def update(self, box: tuple[float, float, float, float], score: float, t: float, found: bool = True) -> bool:
+        """Fuse a tracker box if confident and consistent; returns whether it was accepted.
+
+        `found` False: the tracker did not see the target and `box` is where it keeps looking
+        (with guidance, this filter's own prediction). Within max_coast_s of the last sighting
+        it is fused as a pseudo-measurement that holds the filter on its prediction: coasting
+        would widen the gate and let a look-alike in during a half-second dip (the demo
+        mission's second pass, benchmarks/bench_template_phases.py). It never counts as a
+        sighting (`last_update` stays), so a target that stays lost still ages out of guidance.
+        """
         x, y, w, h = box
         z = np.array([x + w / 2, y + h / 2, w, h], dtype=float)
         if not np.isfinite(z).all() or not math.isfinite(score) or w <= 0 or h <= 0:
@@ -98,10 +106,13 @@ class BoxFilter(_CVFilter):
             self.reset(z, t)
             return True
         self.predict_to(t)
+        if not found and (self.last_update is None or t - self.last_update > self.cfg.max_coast_s):
+            return False
         if score < self.cfg.min_score or _gate(self.kf, z) > self.cfg.gate_mahalanobis * 2:
             return False
         self.kf.update(z)
-        self.last_update = t
+        if found:
+            self.last_update = t
         return True
 
     def box_at(self, t: float) -> tuple[float, float, float, float]:

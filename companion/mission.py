@@ -268,12 +268,12 @@ class Mission:
         self._record_frame(frame)
         if isinstance(self.tracker, TruthTracker):
             box, score = self.tracker.update_from_truth(frame.truth)
-            raw_box, valid, hint = box, box is not None, None
+            raw_box, valid, found, hint = box, box is not None, box is not None, None
         else:
             with self.lock:
                 hint = self.pipeline.search_box(frame.capture_time) if self._guidable else None
             result = self.tracker.update(frame.image) if hint is None else self.tracker.update_near(frame.image, hint)
-            raw_box, valid, score = result.box, bool(result.valid), float(result.score)
+            raw_box, valid, found, score = result.box, bool(result.valid), bool(result.found), float(result.score)
             box = result.box if result.valid else None
             if frame.truth is not None and frame.truth.box is not None:
                 self.ious.append(iou(result.box, frame.truth.box))
@@ -284,14 +284,14 @@ class Mission:
                 self.ious.append(1.0)
         pose = self._pose_at(frame.capture_time)
         with self.lock:
-            self._apply_measurement(frame, raw_box, score, valid, pose, initial=False, search_box=hint)
+            self._apply_measurement(frame, raw_box, score, valid, pose, initial=False, search_box=hint, found=found)
             self._truth = frame.truth
 
     def _apply_measurement(self, frame: Frame, raw_box, score: float, valid: bool, pose: Pose,
-                           initial: bool, search_box=None) -> None:
+                           initial: bool, search_box=None, found: bool = True) -> None:
         """Feed one frame's result to the pipeline and record inputs and outcome (caller holds the lock)."""
         box = tuple(float(v) for v in raw_box) if raw_box is not None else None
-        outcome = self.pipeline.measure(frame.capture_time, box if valid else None, float(score), pose)
+        outcome = self.pipeline.measure(frame.capture_time, box if valid else None, float(score), pose, found=found)
         if outcome.ground_accepted:
             self._last_measured_capture = frame.capture_time
         if self.recorder is None:  # the payload below is only for the recording
@@ -300,7 +300,8 @@ class Mission:
         filter_box = list(bf.box_at(frame.capture_time)) if bf.last_update is not None else None
         self._record(MEASUREMENT, frame.capture_time, {
             "frame_index": frame.index, "capture_time": frame.capture_time, "box": list(box) if box else None,
-            "score": float(score), "valid": bool(valid), "initial": initial, "pose": pose.to_dict(),
+            "score": float(score), "valid": bool(valid), "found": bool(found), "initial": initial,
+            "pose": pose.to_dict(),
             "accepted": outcome.accepted, "ground_point": outcome.ground_point, "filter_box": filter_box,
             "search_box": list(search_box) if search_box is not None else None})
         self.recorder.annotations(frame.capture_time, box if valid else None, filter_box,

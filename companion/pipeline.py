@@ -109,11 +109,20 @@ class FollowPipeline:
     def activate(self, vehicle_velocity_ned) -> None:
         self.controller.activate(np.asarray(vehicle_velocity_ned, dtype=float))
 
-    def measure(self, capture_time: float, box: Box | None, score: float, pose: Pose) -> MeasureOutcome:
-        """One processed frame: `box` None means the tracker gave nothing usable for it."""
+    def measure(self, capture_time: float, box: Box | None, score: float, pose: Pose,
+                found: bool = True) -> MeasureOutcome:
+        """One processed frame: `box` None means the tracker gave nothing usable for it.
+
+        `found` False (the tracker kept its box without seeing the target) reaches the box
+        filter only, never the ground filter: a box held still in the image is a ground point
+        that moves with the vehicle, and fusing it made a lost target look like one fleeing at
+        the vehicle's own speed, which the controller chased and the lost ladder never stopped.
+        """
         self.pipeline_time = capture_time
-        if box is None or not self.box_filter.update(tuple(box), score, capture_time):
+        if box is None or not self.box_filter.update(tuple(box), score, capture_time, found=found):
             return MeasureOutcome(False, None, False)
+        if not found:
+            return MeasureOutcome(True, None, False)
         u, v = self.camera.box_foot(self.box_filter.box_at(capture_time))
         position = np.asarray(pose.position_ned, dtype=float)
         point = self.camera.ground_point(u, v, position, pose.roll, pose.pitch, pose.yaw)

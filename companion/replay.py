@@ -123,28 +123,30 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
             truth = recording.truth.get(index)
             truth_box = _truth_box(truth)
             recorded_box = tuple(ev["box"]) if ev["box"] is not None else None
-            raw, score, valid = recorded_box, float(ev["score"]), bool(ev["valid"])
+            # recordings from before `found` existed fused every valid box as a sighting
+            raw, score, valid, found = recorded_box, float(ev["score"]), bool(ev["valid"]), bool(ev.get("found", True))
             if not ev["initial"]:
                 if mode == TRUTH:  # the same rule as the flight's --tracker truth
                     raw, score = truth_tracker.update_from_truth(
                         None if truth is None else SimpleNamespace(box=truth_box, visibility=truth["visibility"]))
-                    valid = raw is not None
+                    valid = found = raw is not None
                 elif mode == "rerun":
                     image = recording.image(index)
                     if image is None or not tracker_ready:
                         missing += 1
-                        raw, score, valid = None, 0.0, False
+                        raw, score, valid, found = None, 0.0, False, False
                     else:
                         hint = pipeline.search_box(float(ev["capture_time"])) if guidable else None
                         out = tracker.update(image) if hint is None else tracker.update_near(image, hint)
-                        raw, score, valid = tuple(float(v) for v in out.box), float(out.score), bool(out.valid)
+                        raw, score, valid, found = (tuple(float(v) for v in out.box), float(out.score),
+                                                    bool(out.valid), bool(out.found))
                 if truth_box is not None:
                     if raw is not None:
                         ious.append(iou(raw, truth_box))
                     if recorded_box is not None:
                         recorded_ious.append(iou(recorded_box, truth_box))
             box = raw if valid else None
-            pipeline.measure(float(ev["capture_time"]), box, score, Pose.from_dict(ev["pose"]))
+            pipeline.measure(float(ev["capture_time"]), box, score, Pose.from_dict(ev["pose"]), found=found)
             bf = pipeline.box_filter
             result.frames.append(FrameRow(index, float(ev["capture_time"]), box, score,
                                           bf.box_at(float(ev["capture_time"])) if bf.last_update is not None else None,

@@ -43,12 +43,14 @@ def test_below_lost_score_the_box_and_template_stay(rng):
         result = held.update(frame)
         assert np.allclose(result.box, (300, 200, 40, 40), atol=1e-4)
         assert result.valid and abs(result.score - 0.5) < 1e-5
+        assert not result.found  # where it keeps looking, not a sighting
     assert torch.equal(held._template2, template)
     # just above the threshold the same network moves the box one cell (20 px) per frame
     moving = SpikingTracker(steered_model(offset_cells=1.0, score=0.5), RuntimeConfig(lost_score=0.4))
     assert RuntimeConfig().lost_score == POSTPROCESS["damped"]["lost_score"]
     moving.init(frames[0], (300, 200, 40, 40))
-    assert np.allclose(moving.update(frames[1]).box, (320, 200, 40, 40), atol=1e-4)
+    found = moving.update(frames[1])
+    assert np.allclose(found.box, (320, 200, 40, 40), atol=1e-4) and found.found
 
 
 @pytest.mark.parametrize("fields", [{"size_lr": 0.0}, {"size_lr": 1.5}, {"lost_score": -0.1}, {"lost_score": 1.0}])

@@ -26,6 +26,11 @@ class TrackResult:
     box: (x, y, w, h) pixels, always finite and inside the frame.
     score: confidence in [0, 1]; 0 when the network output was unusable.
     valid: False when the network produced NaN/inf and the previous box was kept.
+    found: False when the tracker did not see the target in this frame (score below its lost
+        threshold, or an unusable output) and `box` is only where it keeps looking. Such a box
+        says nothing about where the target is: a consumer that turns boxes into positions
+        must not take it as a sighting (a box held still in the image is a point moving with
+        the camera).
     timing_ms: per-stage wall times ('preprocess', 'network', 'postprocess', 'total').
     """
 
@@ -33,6 +38,7 @@ class TrackResult:
     score: float
     valid: bool = True
     timing_ms: dict[str, float] = field(default_factory=dict)
+    found: bool = True
 
 
 @runtime_checkable

@@ -311,14 +311,14 @@ class SpikingTracker:
         if not finite or not np.isfinite(box_norm).all() or not np.isfinite(raw_score):
             log.warning("network output is not finite at frame %d; keeping the previous box", self._frame_index)
             return TrackResult(tuple(float(v) for v in clip_box(self._box, width, height, self.config.clip_margin)),
-                               0.0, valid=False, timing_ms=self._timing(start, t_pre, t_net))
+                               0.0, valid=False, timing_ms=self._timing(start, t_pre, t_net), found=False)
         predicted = clip_box(window.to_frame(box_norm), width, height, self.config.clip_margin)
         score = float(min(max(raw_score, 0.0), 1.0))
         if score < self.config.lost_score:  # not found: keep looking where it was, at its size
             kept = clip_box(self._box, width, height, self.config.clip_margin)
             self._box = kept
             return TrackResult(tuple(float(v) for v in kept), score, valid=True,
-                               timing_ms=self._timing(start, t_pre, t_net))
+                               timing_ms=self._timing(start, t_pre, t_net), found=False)
         if self.config.size_lr is not None:
             predicted = self._damped_size(predicted, score, width, height)
         searched, self._box = self._box, predicted
