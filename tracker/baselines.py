@@ -49,7 +49,13 @@ def available_opencv_trackers() -> list[str]:
 
 
 class OpenCVTracker:
-    """An OpenCV tracker on RGB frames. Score is 1.0 when OpenCV reports success, else 0.0."""
+    """An OpenCV tracker on RGB frames. Score is 1.0 when OpenCV reports success, else 0.0.
+
+    MIL is not repeatable within a process: its samples come from a generator inside OpenCV
+    that carries over from one tracker to the next and that cv2.setRNGSeed does not reset, so
+    a video's boxes depend on the MIL runs before it (a fresh process in the same order gives
+    the same figures). Compare MIL over several videos, not one.
+    """
 
     def __init__(self, kind: str = "mil") -> None:
         kind = kind.lower().removeprefix("opencv-")
@@ -89,4 +95,4 @@ class OpenCVTracker:
             self._box = clip_box(box, width, height, margin=2.0)
         total = (time.perf_counter() - start) * 1e3
         return TrackResult(tuple(float(v) for v in self._box), 1.0 if valid else 0.0, valid=valid,
-                           timing_ms={"total": total, "network": total})
+                           timing_ms={"total": total, "network": total}, found=valid)
