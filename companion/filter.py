@@ -29,6 +29,27 @@ class FilterConfig:
     # The box filter's prediction is where the tracker searches the next frame (while the filter
     # has had a measurement within max_coast_s); off, the tracker searches around its own answer.
     guide_tracker: bool = True
+    # After max_coast_s without a sighting the ground filter takes a point again only once this
+    # many consecutive frames agree on a track, and then re-seeds on it: a lost tracker's stray
+    # answers (a score just above its threshold on grass, one frame in five) each got in through
+    # the widened gate or re-seeded it, restarting the lost ladder, so the vehicle chased them.
+    # 1: the first point after the silence is taken (re-seeding when it is far).
+    reacquire_sightings: int = 5
+    # How the box filter models the box's size. "walk" (a random walk, box_size_rate_px of
+    # drift per sqrt(s)): the size is smoothed but never extrapolated. "velocity" (constant
+    # velocity, like the centre): a shrinking or growing trend is carried forward into the
+    # search region, and the tracker's damped size starts from there, so a few frames of
+    # under-sized boxes fed on themselves until the box collapsed to 10 px (demo seed 2).
+    box_size_model: str = "walk"
+    box_size_rate_px: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.reacquire_sightings < 1:
+            raise ValueError(f"reacquire_sightings must be at least 1, got {self.reacquire_sightings}")
+        if self.box_size_model not in ("walk", "velocity"):
+            raise ValueError(f"box_size_model must be walk or velocity, got {self.box_size_model!r}")
+        if self.box_size_rate_px <= 0:
+            raise ValueError(f"box_size_rate_px must be positive, got {self.box_size_rate_px}")
 
 
 def _gate(kf: KalmanFilter, z: np.ndarray) -> float:
@@ -38,11 +59,18 @@ def _gate(kf: KalmanFilter, z: np.ndarray) -> float:
 
 
 class _CVFilter:
-    """Constant-velocity filter on `dims` coordinates with time-varying dt."""
+    """Constant-velocity filter on `dims` coordinates with time-varying dt.
 
-    def __init__(self, dims: int, measurement_std: float, accel_std: float) -> None:
+    Coordinates listed in `walk_dims` are random walks instead (`walk_rate` of drift per
+    sqrt(s)): their velocity is pinned at zero, so they are smoothed but never extrapolated.
+    """
+
+    def __init__(self, dims: int, measurement_std: float, accel_std: float,
+                 walk_dims: tuple[int, ...] = (), walk_rate: float = 0.0) -> None:
         self.dims = dims
         self.accel_std = accel_std
+        self.walk_dims = tuple(walk_dims)
+        self.walk_rate = walk_rate
         self.kf = KalmanFilter(dim_x=2 * dims, dim_z=dims)
         self.kf.H = np.hstack([np.eye(dims), np.zeros((dims, dims))])
         self.kf.R = np.eye(dims) * measurement_std ** 2
@@ -55,7 +83,11 @@ class _CVFilter:
 
     def reset(self, z: np.ndarray, t: float, velocity: np.ndarray | None = None) -> None:
         self.kf.x = np.concatenate([z, np.zeros(self.dims) if velocity is None else velocity]).astype(float)
-        self.kf.P = np.diag([self.kf.R[0, 0]] * self.dims + [25.0 * self.kf.R[0, 0]] * self.dims)
+        velocity_var = np.full(self.dims, 25.0 * self.kf.R[0, 0])
+        for i in self.walk_dims:
+            self.kf.x[self.dims + i] = 0.0
+            velocity_var[i] = 0.0
+        self.kf.P = np.diag(np.concatenate([np.full(self.dims, self.kf.R[0, 0]), velocity_var]))
         self.time = self.last_update = t
 
     def predict_to(self, t: float) -> None:
@@ -69,6 +101,9 @@ class _CVFilter:
         Q = np.zeros((2 * d, 2 * d))
         for i in range(d):
             Q[np.ix_([i, i + d], [i, i + d])] = q
+        for i in self.walk_dims:
+            F[i, d + i] = 0.0
+            Q[np.ix_([i, i + d], [i, i + d])] = np.diag([self.walk_rate ** 2 * dt, 0.0])
         self.kf.F, self.kf.Q = F, Q
         self.kf.predict()
         self.time = t
@@ -86,7 +121,8 @@ class _CVFilter:
 class BoxFilter(_CVFilter):
     def __init__(self, cfg: FilterConfig | None = None) -> None:
         self.cfg = cfg or FilterConfig()
-        super().__init__(4, self.cfg.box_measurement_px, self.cfg.box_accel_px)
+        walk = (2, 3) if self.cfg.box_size_model == "walk" else ()
+        super().__init__(4, self.cfg.box_measurement_px, self.cfg.box_accel_px, walk, self.cfg.box_size_rate_px)
 
     def update(self, box: tuple[float, float, float, float], score: float, t: float, found: bool = True) -> bool:
         """Fuse a tracker box if confident and consistent; returns whether it was accepted.
@@ -124,6 +160,12 @@ class GroundFilter(_CVFilter):
     def __init__(self, cfg: FilterConfig | None = None) -> None:
         self.cfg = cfg or FilterConfig()
         super().__init__(2, self.cfg.ground_measurement_m, self.cfg.ground_accel)
+        self._candidate: _CVFilter | None = None  # a far track being confirmed after a long silence
+        self._candidate_count = 0
+
+    def miss(self) -> None:
+        """A frame without a sighting: a far track being confirmed must start again."""
+        self._candidate = None
 
     def update(self, point_ne: np.ndarray, t: float, measurement_std: float | None = None) -> bool:
         z = np.asarray(point_ne, dtype=float)
@@ -135,15 +177,44 @@ class GroundFilter(_CVFilter):
             self.reset(z, t)
             return True
         self.predict_to(t)
+        stale = t - (self.last_update or t) > self.cfg.max_coast_s
+        if stale and self.cfg.reacquire_sightings > 1:
+            # After a long silence the gate has grown tens of metres wide and the estimate says
+            # little: any point, near or far, must first be confirmed by consecutive frames.
+            return self._confirm(z, t)
         if _gate(self.kf, z) > self.cfg.gate_mahalanobis:
             # a jump this large is a different object or a bad fix: re-seed only after long silence
-            if t - (self.last_update or t) > self.cfg.max_coast_s:
+            if stale:
                 self.reset(z, t)
                 return True
+            self._candidate = None
             return False
+        self._candidate = None
         self.kf.update(z)
         self.last_update = t
         return True
+
+    def _confirm(self, z: np.ndarray, t: float) -> bool:
+        cand = self._candidate
+        if cand is not None:
+            cand.predict_to(t)
+            if _gate(cand.kf, z) > self.cfg.gate_mahalanobis:
+                cand = None
+        if cand is None:
+            cand = _CVFilter(2, self.cfg.ground_measurement_m, self.cfg.ground_accel)
+            cand.kf.R = self.kf.R.copy()
+            cand.reset(z, t)
+            self._candidate_count = 1
+        else:
+            cand.kf.R = self.kf.R.copy()
+            cand.kf.update(z)
+            self._candidate_count += 1
+        if self._candidate_count >= self.cfg.reacquire_sightings:
+            self.reset(z, t, velocity=cand.kf.x[2:] if self._candidate_count > 1 else None)
+            self._candidate = None
+            return True
+        self._candidate = cand
+        return False
 
     def age(self, t: float) -> float:
         return math.inf if self.last_update is None else t - self.last_update

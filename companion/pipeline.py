@@ -120,13 +120,16 @@ class FollowPipeline:
         """
         self.pipeline_time = capture_time
         if box is None or not self.box_filter.update(tuple(box), score, capture_time, found=found):
+            self.ground_filter.miss()
             return MeasureOutcome(False, None, False)
         if not found:
+            self.ground_filter.miss()
             return MeasureOutcome(True, None, False)
         u, v = self.camera.box_foot(self.box_filter.box_at(capture_time))
         position = np.asarray(pose.position_ned, dtype=float)
         point = self.camera.ground_point(u, v, position, pose.roll, pose.pitch, pose.yaw)
         if point is None:
+            self.ground_filter.miss()
             return MeasureOutcome(True, None, False)
         height = max(-float(position[2]), 1.0)
         ok = self.ground_filter.update(point, capture_time, measurement_std=0.02 * height + 0.3)

@@ -72,7 +72,10 @@ class ReplayResult:
 def build_pipeline(config: dict) -> FollowPipeline:
     try:
         mission, camera = config["mission"], config["camera"]
-        filter_cfg = {"guide_tracker": False, **mission["filter"]}  # runs recorded before guidance flew unguided
+        # runs recorded before these settings existed flew unguided, re-seeded on one far point
+        # and extrapolated the box's size
+        filter_cfg = {"guide_tracker": False, "reacquire_sightings": 1, "box_size_model": "velocity",
+                      **mission["filter"]}
         return FollowPipeline(CameraModel(**camera), FollowConfig(**mission["follow"]),
                               SafetyConfig(**mission["safety"]), FilterConfig(**filter_cfg))
     except (KeyError, TypeError, ValueError) as exc:
