@@ -1,7 +1,8 @@
 """Target state: filterpy Kalman filters.
 
-- `BoxFilter`: image-space constant-velocity filter on (cx, cy, w, h): smooths the tracker's
-  box, coasts through short losses, predicts where to look.
+- `BoxFilter`: image-space filter on (cx, cy, w, h), constant velocity on the centre and (by
+  default) a random walk on the size: smooths the tracker's box, coasts through short losses,
+  predicts where to look.
 - `GroundFilter`: ground-plane constant-velocity filter on (north, east, v_north, v_east),
   fed by the camera model; its velocity is the controller's feed-forward.
 Measurements are gated by tracker score and by Mahalanobis distance to the prediction.
@@ -160,11 +161,11 @@ class GroundFilter(_CVFilter):
     def __init__(self, cfg: FilterConfig | None = None) -> None:
         self.cfg = cfg or FilterConfig()
         super().__init__(2, self.cfg.ground_measurement_m, self.cfg.ground_accel)
-        self._candidate: _CVFilter | None = None  # a far track being confirmed after a long silence
+        self._candidate: _CVFilter | None = None  # a track being confirmed after a long silence
         self._candidate_count = 0
 
     def miss(self) -> None:
-        """A frame without a sighting: a far track being confirmed must start again."""
+        """A frame without a sighting: a track being confirmed after a silence must start again."""
         self._candidate = None
 
     def update(self, point_ne: np.ndarray, t: float, measurement_std: float | None = None) -> bool:

@@ -2,7 +2,9 @@
 scenario (turns, stop-and-go, a look-alike beside the target, a bridge) for 120 s and keeps the
 target in view (issue 8's 95%). The look-alike passes the target twice; before the template
 guard (2026-12-14) the track went over to it in 7 of 50 replayed update phases and the vehicle
-followed it out to the geofence; with it, 1 of 50 (benchmarks/bench_template_phases.py)."""
+followed it out to the geofence; with it, 1 of 50 (benchmarks/bench_template_phases.py).
+Since 2026-12-15 a box the tracker kept without finding the target never moves the ground
+estimate, and the image filter smooths the box size without extrapolating it."""
 
 import json
 import subprocess
@@ -14,15 +16,18 @@ pytestmark = pytest.mark.slow
 
 
 def test_demo_model_keeps_the_target_in_view_for_the_whole_mission(tmp_path):
-    report = tmp_path / "report.json"
+    # Recorded, as make run records: a failure leaves the flight to replay
+    # (statrack replay FLIGHT --tracker same, benchmarks/bench_template_phases.py).
+    report, flight = tmp_path / "report.json", tmp_path / "flight.mcap"
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--sim", "--scenario", "demo",
-                           "--tracker", "demo", "--seconds", "120", "--no-record", "--report", str(report)],
+                           "--tracker", "demo", "--seconds", "120", "--record", str(flight), "--report", str(report)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads(report.read_text())
-    assert r["end_state"] == "hold", r["safety_events"]
-    assert r["frames"] > 1000
-    assert r["in_view_fraction"] >= 0.95, r
-    assert r["tracker_iou_mean"] > 0.5
-    assert abs(r["distance_error_m"]["mean"]) < 3.0
+    keep = f"(recording kept: {flight})"
+    assert r["end_state"] == "hold", (keep, r["safety_events"])
+    assert r["frames"] > 1000, keep
+    assert r["in_view_fraction"] >= 0.95, (keep, r)
+    assert r["tracker_iou_mean"] > 0.5, (keep, r)
+    assert abs(r["distance_error_m"]["mean"]) < 3.0, (keep, r)
     assert "size damped by 0.2 x score, box held below score 0.4" in proc.stderr
