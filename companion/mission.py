@@ -100,6 +100,7 @@ class Mission:
         self.t0 = time.monotonic()
         # measurements for the report
         self.frames = 0
+        self.frames_not_found = 0  # the tracker kept its box without seeing the target
         self.in_view: list[bool] = []
         self.ious: list[float] = []
         self.distance_errors: list[float] = []
@@ -278,6 +279,7 @@ class Mission:
             if frame.truth is not None and frame.truth.box is not None:
                 self.ious.append(iou(result.box, frame.truth.box))
         self.frames += 1
+        self.frames_not_found += not found
         if frame.truth is not None:
             self.in_view.append(bool(frame.truth.in_view))
             if isinstance(self.tracker, TruthTracker) and frame.truth.box is not None:
@@ -401,6 +403,7 @@ class Mission:
             "end_state": self.end_state,
             "phase_reached": self.phase,
             "frames": self.frames,
+            "frames_not_found": self.frames_not_found,
             "in_view_fraction": float(np.mean(self.in_view)) if self.in_view else None,
             "distance_error_m": stats(self.distance_errors),
             "height_error_m": stats(self.height_errors),
