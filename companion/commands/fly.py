@@ -256,7 +256,8 @@ def run(args: argparse.Namespace) -> int:
         except StatrackError as exc:
             log.warning("no video/plot for this run: %s", exc)
     d, h = report["distance_error_m"], report["height_error_m"]
-    print(f"end state: {report['end_state']}; frames {report['frames']}, target in view "
+    print(f"end state: {report['end_state']}; frames {report['frames']} ({report['frames_not_found']} without "
+          f"the target found), target in view "
           f"{_pct(report['in_view_fraction'])}, tracker IoU {_num(report['tracker_iou_mean'])}")
     print(f"distance error mean {_num(d['mean'])} m, RMS {_num(d['rms'])} m; height error RMS {_num(h['rms'])} m; "
           f"setpoints {report['setpoint_rate_hz']:.1f} Hz; latency p50 {_num(report['latency_ms']['p50'])} ms")
