@@ -140,11 +140,13 @@ class BoxFilter(_CVFilter):
         if not np.isfinite(z).all() or not math.isfinite(score) or w <= 0 or h <= 0:
             return False
         if not self.initialised:
+            if not found:
+                return False  # a kept box never starts a track
             self.reset(z, t)
             return True
         self.predict_to(t)
-        if not found and (self.last_update is None or t - self.last_update > self.cfg.max_coast_s):
-            return False
+        if not found and t - (self.last_update or t) > self.cfg.max_coast_s:
+            return False  # no fresh sighting to hold on to
         if score < self.cfg.min_score or _gate(self.kf, z) > self.cfg.gate_mahalanobis * 2:
             return False
         self.kf.update(z)

@@ -64,6 +64,8 @@ def test_the_same_boxes_taken_as_sightings_would_drag_the_target_with_the_camera
 def test_box_filter_holds_on_kept_boxes_only_while_a_sighting_is_fresh():
     cfg = FilterConfig(max_coast_s=1.0)
     f = BoxFilter(cfg)
+    assert not f.update((100, 100, 20, 20), 0.35, 0.0, found=False)  # a kept box never starts a track
+    assert not f.initialised
     for k in range(11):
         assert f.update((100 + 5 * k, 100, 20, 20), 0.9, 0.1 * k)
     sighted = f.last_update
