@@ -22,36 +22,29 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from companion.commands.common import benchmark_sequences  # noqa: E402
 from tracker.baselines import OpenCVTracker  # noqa: E402
-from training.datasets.benchmarks import load_benchmark, synthetic_sequences  # noqa: E402
+from tracker.errors import StatrackError  # noqa: E402
 from training.evaluate import track_sequence  # noqa: E402
 from training.metrics import aggregate, score_sequence  # noqa: E402
 
 
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    return list(range(int(lo), int(hi or lo) + 1))
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--dataset", required=True, help="synthetic, or a statrack eval benchmark name (sot-train, ...)")
-    ap.add_argument("--root", help="benchmark folder (not for synthetic)")
+    ap.add_argument("--dataset", required=True, help="as statrack eval: synthetic, rendered, sot-train, uav123, ...")
+    ap.add_argument("--root", help="benchmark folder (not for synthetic / rendered)")
     ap.add_argument("--sequences", help="comma-separated sequence names (default: all)")
-    ap.add_argument("--seeds", default="5000-5029", help="synthetic seeds, LO-HI")
-    ap.add_argument("--frames", type=int, default=120, help="frames per synthetic sequence")
+    ap.add_argument("--seeds", default="5000-5029", help="synthetic / rendered: seed range A-B or list")
+    ap.add_argument("--frames", type=int, default=120, help="frames per generated sequence")
     ap.add_argument("--tracker", default="opencv-mil")
     ap.add_argument("--runs", type=int, default=10)
     args = ap.parse_args(argv)
     if args.runs < 1:
         ap.error("--runs must be at least 1")
-    if args.dataset == "synthetic":
-        sequences = synthetic_sequences(_seeds(args.seeds), args.frames)
-    else:
-        if not args.root:
-            ap.error("--root is required for a benchmark dataset")
-        names = args.sequences.split(",") if args.sequences else None
-        sequences = load_benchmark(args.dataset, args.root, names)
+    try:
+        sequences = benchmark_sequences(args.dataset, args.root, args.sequences, args.seeds, args.frames)
+    except StatrackError as exc:
+        ap.error(str(exc))
     print(f"{args.tracker}: {len(sequences)} sequences, {args.runs} runs in one process")
     aucs, precisions, per_sequence = [], [], {s.name: [] for s in sequences}
     for run in tqdm(range(args.runs), desc="runs", unit="run"):

@@ -213,7 +213,7 @@ class GroundFilter(_CVFilter):
             cand.kf.update(z)
             self._candidate_count += 1
         if self._candidate_count >= self.cfg.reacquire_sightings:
-            self.reset(z, t, velocity=cand.kf.x[2:] if self._candidate_count > 1 else None)
+            self.reset(z, t, velocity=cand.kf.x[2:])  # reached only with reacquire_sightings >= 2
             self._candidate = None
             return True
         self._candidate = cand

@@ -119,17 +119,20 @@ class FollowPipeline:
         the vehicle's own speed, which the controller chased and the lost ladder never stopped.
         """
         self.pipeline_time = capture_time
-        if box is None or not self.box_filter.update(tuple(box), score, capture_time, found=found):
+        outcome = self._fuse(capture_time, box, score, pose, found)
+        if outcome.ground_point is None:  # no sighting reached the ground filter this frame
             self.ground_filter.miss()
+        return outcome
+
+    def _fuse(self, capture_time: float, box: Box | None, score: float, pose: Pose, found: bool) -> MeasureOutcome:
+        if box is None or not self.box_filter.update(tuple(box), score, capture_time, found=found):
             return MeasureOutcome(False, None, False)
         if not found:
-            self.ground_filter.miss()
             return MeasureOutcome(True, None, False)
         u, v = self.camera.box_foot(self.box_filter.box_at(capture_time))
         position = np.asarray(pose.position_ned, dtype=float)
         point = self.camera.ground_point(u, v, position, pose.roll, pose.pitch, pose.yaw)
         if point is None:
-            self.ground_filter.miss()
             return MeasureOutcome(True, None, False)
         height = max(-float(position[2]), 1.0)
         ok = self.ground_filter.update(point, capture_time, measurement_std=0.02 * height + 0.3)
