@@ -92,6 +92,20 @@ class OptimConfig:
     # train through int8 power-of-two weight rounding (training/grid_qat.py) and export the
     # rounded model, which tracker.int8 runs exactly on int8 kernels
     weight_grid: bool = False
+    # stochastic weight averaging (Izmailov et al. 2018, torch.optim.swa_utils): from this step on,
+    # the equal-weight mean of the weights every `swa_every` steps is kept beside the training
+    # weights, and model.pt holds that mean with BatchNorm statistics recomputed on
+    # `swa_bn_batches` fresh training batches. None: model.pt holds the last weights.
+    swa_start_step: int | None = None
+    swa_every: int = 25
+    swa_bn_batches: int = 40
+
+    def __post_init__(self) -> None:
+        if self.swa_start_step is not None and self.swa_start_step < 0:
+            raise ValueError(f"swa_start_step must be >= 0, got {self.swa_start_step}")
+        if self.swa_every < 1 or self.swa_bn_batches < 1:
+            raise ValueError(f"swa_every and swa_bn_batches must be >= 1, got {self.swa_every}, "
+                             f"{self.swa_bn_batches}")
 
 
 @dataclass(frozen=True)
@@ -148,7 +162,7 @@ def _build(cls: type, data: Any, where: str) -> Any:
         kwargs[name] = _convert(hints[name], value, f"{where}.{name}")
     try:
         return cls(**kwargs)
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
 
 

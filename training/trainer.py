@@ -23,6 +23,8 @@ from typing import Any
 
 import torch
 import torch.distributed as dist
+from torch import nn
+from torch.optim.swa_utils import AveragedModel, update_bn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
@@ -132,6 +134,8 @@ class Trainer:
         self.total_steps = min(total, o.max_steps) if o.max_steps else total
         self.drop_step = o.lr_drop_epoch * self.steps_per_epoch
         self.step = 0
+        # the running mean of the weights (optim.swa_start_step); buffers are recomputed at the end
+        self.swa: AveragedModel | None = AveragedModel(self.model) if o.swa_start_step is not None else None
         self._val_sequences = None  # rank 0 only
         if cfg.validation.every:
             check_held_out(cfg)
@@ -161,13 +165,16 @@ class Trainer:
                   {"params": rest, "lr": o.lr, "base_lr": o.lr}]
         return torch.optim.AdamW(groups, lr=o.lr, weight_decay=o.weight_decay)
 
-    def _loader(self, start_step: int) -> DataLoader:
+    def _loader(self, start_step: int, stop_step: int | None = None) -> DataLoader:
+        """Training batches for steps start..stop-1 (stop: the run's end). Steps past the run's end
+        are fresh samples of the same stream: what BatchNorm statistics are recomputed on."""
         cfg = self.cfg
         datasets = [build_dataset(spec) for spec in cfg.data.datasets]
         sampler = PairSampler(datasets, [spec.weight for spec in cfg.data.datasets], cfg.data)
         processing = Processing(cfg.data, self.model_config.template_size, self.model_config.search_size)
         pairs = PairDataset(sampler, processing, cfg.seed, cfg.data.samples_per_epoch)
-        batches = StepBatchSampler(start_step, self.total_steps, cfg.optim.batch_size, self.dist.rank,
+        stop = self.total_steps if stop_step is None else stop_step
+        batches = StepBatchSampler(start_step, stop, cfg.optim.batch_size, self.dist.rank,
                                    self.dist.world_size)
         return DataLoader(pairs, batch_sampler=batches, num_workers=cfg.data.num_workers,
                           generator=torch.Generator(), pin_memory=self.device.type == "cuda")
@@ -196,13 +203,22 @@ class Trainer:
         return {"name": self.model_config.name, "train_config": self.cfg.to_dict(), "seed": self.cfg.seed,
                 "steps": self.step, "data": [data_label(d) for d in self.cfg.data.datasets],
                 "commit": self.commit, "world_size": self.dist.world_size,
-                "initialised_from": self.init_meta, "weight_grid": self.cfg.optim.weight_grid}
+                "initialised_from": self.init_meta, "weight_grid": self.cfg.optim.weight_grid,
+                "swa": self._swa_label()}
+
+    def _swa_label(self) -> dict[str, int] | None:
+        if self.swa is None:
+            return None
+        o = self.cfg.optim
+        return {"start_step": o.swa_start_step, "every": o.swa_every, "averaged": int(self.swa.n_averaged),
+                "bn_batches": o.swa_bn_batches}
 
     def save(self, path: Path) -> Path:
         extra = {"step": self.step, "optimizer": self.optimizer.state_dict(), "adw": self.mi_weight.state_dict(),
                  "torch_rng": torch.get_rng_state(),
                  "stat_net": self.actor.stat_net.state_dict() if self.actor.stat_net is not None else None,
-                 "scaler": self.scaler.state_dict()}
+                 "scaler": self.scaler.state_dict(),
+                 "swa": self.swa.state_dict() if self.swa is not None else None}
         return save_checkpoint(path, self.model, self._metadata(), extra=extra)
 
     def load(self, path: str | Path) -> None:
@@ -222,6 +238,13 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"].cpu())
         self.scaler.load_state_dict(state["scaler"])
         self.step = int(state["step"])
+        if self.swa is not None:
+            if state.get("swa") is not None:
+                self.swa.load_state_dict(state["swa"])
+            elif self.step > self.cfg.optim.swa_start_step:
+                raise CheckpointError(f"{path} is at step {self.step}, past optim.swa_start_step="
+                                      f"{self.cfg.optim.swa_start_step}, but holds no weight average: "
+                                      "it was trained without SWA")
         log.info("resumed from %s at step %d", path, self.step)
 
     # -- loop --------------------------------------------------------------------------------
@@ -255,6 +278,8 @@ class Trainer:
             for batch in loader:
                 stats = self._train_step(batch)
                 self.step += 1
+                if self._swa_due():
+                    self.swa.update_parameters(self.model)
                 now = time.perf_counter()
                 stats["pairs_per_s"] = pairs_per_step / max(now - last_time, 1e-9)
                 last_time = now
@@ -267,7 +292,8 @@ class Trainer:
                     metrics_file.flush()
                 if self.dist.main and self.step % self.cfg.checkpoint_every == 0:
                     self.save(self.output / "last.pt")
-                if self.cfg.validation.every and self.step % self.cfg.validation.every == 0:
+                final_averaged = self.swa is not None and self.step == self.total_steps
+                if self.cfg.validation.every and self.step % self.cfg.validation.every == 0 and not final_averaged:
                     self._validate()
                     last_time = time.perf_counter()  # the next step's pairs/s leaves validation out
                 if budget_s is not None and self._out_of_time(now - started, budget_s):
@@ -282,11 +308,13 @@ class Trainer:
         if not self.dist.main:
             return None
         self.save(self.output / "last.pt")
-        exported = exported_on_grid(self.model) if self.cfg.optim.weight_grid else self.model
+        weights = self._averaged_weights()
+        exported = exported_on_grid(weights) if self.cfg.optim.weight_grid else weights
         final = save_checkpoint(self.output / "model.pt", exported, self._metadata())
-        log.info("wrote %s (%d steps)", final, self.step)
-        if self.cfg.validation.every and self._validated_step != self.step:
-            self._validate()  # the final weights are always scored, once they are safe on disk
+        log.info("wrote %s (%d steps%s)", final, self.step,
+                 f", the mean of {int(self.swa.n_averaged)} weight snapshots" if weights is not self.model else "")
+        if self.cfg.validation.every and (self._validated_step != self.step or weights is not self.model):
+            self._validate(weights)  # the final weights are always scored, once they are safe on disk
         self._plot_curves()
         return final
 
@@ -324,7 +352,32 @@ class Trainer:
             log.warning("best.pt was from step %d, after the resumed step %d: removed; the next validation "
                         "writes a new one", saved, self.step)
 
-    def _validate(self) -> None:
+    def _swa_due(self) -> bool:
+        start = self.cfg.optim.swa_start_step
+        return self.swa is not None and self.step >= start and (self.step - start) % self.cfg.optim.swa_every == 0
+
+    def _averaged_weights(self) -> nn.Module:
+        """What model.pt holds: the training weights, or with SWA their running mean with BatchNorm
+        statistics recomputed for it (the running statistics belong to the last weights, not the
+        mean). A run stopped before any snapshot keeps its last weights, with a warning."""
+        if self.swa is None:
+            return self.model
+        if int(self.swa.n_averaged) == 0:
+            log.warning("no weights were averaged: the run stopped at step %d, before optim.swa_start_step=%d; "
+                        "model.pt holds the last weights", self.step, self.cfg.optim.swa_start_step)
+            return self.model
+        averaged = copy.deepcopy(self.swa.module)
+        batches = self.cfg.optim.swa_bn_batches
+        log.info("recomputing BatchNorm statistics of the averaged weights on %d training batches", batches)
+        rng = torch.get_rng_state()  # RPM placements draw from it; last.pt's stream must stay as saved
+        try:
+            update_bn(self._loader(self.total_steps, self.total_steps + batches),
+                      _CropsForward(averaged, self.device, self.amp_dtype, self.use_amp, self.cfg.optim.weight_grid))
+        finally:
+            torch.set_rng_state(rng)
+        return averaged
+
+    def _validate(self, weights: nn.Module | None = None) -> None:
         """Score a copy of the current weights (on the grid when training through it: what model.pt
         would hold) on the held-out sequences, on rank 0; the others wait at the next gradient
         all-reduce. The training model is not touched, so a run with validation trains exactly
@@ -333,7 +386,8 @@ class Trainer:
         self._validated_step = self.step
         if not self.dist.main or self._val_sequences is None:
             return
-        snapshot = exported_on_grid(self.model) if self.cfg.optim.weight_grid else copy.deepcopy(self.model)
+        weights = self.model if weights is None else weights
+        snapshot = exported_on_grid(weights) if self.cfg.optim.weight_grid else copy.deepcopy(weights)
         rng = torch.get_rng_state()  # validation must not move the training stream (RPM orientations draw from it)
         try:
             result = validate(snapshot, self._val_sequences, device=self.device)
@@ -385,3 +439,21 @@ class Trainer:
         self.scaler.update()
         stats.setdefault("mi_estimate", float("nan"))
         return stats
+
+
+class _CropsForward(nn.Module):
+    """`update_bn` calls model(batch) on each batch of its loader: this runs the network on a
+    training batch's three crops as a training step does (device, autocast, grid rounding), so the
+    recomputed BatchNorm statistics are those the exported weights see."""
+
+    def __init__(self, model: STATrack, device: torch.device, dtype: torch.dtype, autocast: bool,
+                 weight_grid: bool) -> None:
+        super().__init__()
+        self.model, self.device, self.dtype, self.autocast, self.weight_grid = \
+            model, device, dtype, autocast, weight_grid
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> None:
+        crops = [batch[k].to(self.device) for k in ("template1", "template2", "search")]
+        with grid_weights(self.model, self.weight_grid):
+            with torch.autocast(self.device.type, dtype=self.dtype, enabled=self.autocast):
+                self.model(*crops)
