@@ -1,3 +1,8 @@
+# Measured and NOT shipped (docs/demo-model-experiments.md, "Weight averaging from v5"): run
+# 2026-12-15 from commit 5b7ce9e, stopped by the cap at step 680 (22 snapshots); rounded onto the
+# grid it scored below v5 on the harder split (22.3 / 50.2 against 33.0 / 77.9) and on both
+# held-out seed sets, so by the rule written before the run v5 stays.
+#
 # A weight-averaging stage for the demo model (issue 8): v5 (the shipped
 # tracker/weights/statrack_demo.pt, which demo.yaml trained) trained on for 800 more steps at a
 # constant lr of 3e-4, keeping the mean of its weights every 25 steps from step 150 on (27
