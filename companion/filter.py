@@ -43,6 +43,11 @@ class FilterConfig:
     # under-sized boxes fed on themselves until the box collapsed to 10 px (demo seed 2).
     box_size_model: str = "walk"
     box_size_rate_px: float = 30.0
+    # A new target from the operator re-seeds the ground filter on its first point when that
+    # point is outside the gate (a different object); one inside it (the same target drawn
+    # again) is fused, so the velocity estimate survives. Off, the estimate stayed on the old
+    # target until it aged out (max_coast_s) and the new one was confirmed (reacquire_sightings).
+    retarget_reseeds_ground: bool = True
 
     def __post_init__(self) -> None:
         if self.reacquire_sightings < 1:
@@ -165,10 +170,16 @@ class GroundFilter(_CVFilter):
         super().__init__(2, self.cfg.ground_measurement_m, self.cfg.ground_accel)
         self._candidate: _CVFilter | None = None  # a track being confirmed after a long silence
         self._candidate_count = 0
+        self._new_target = False  # the next point is the first of an operator's new target
 
     def miss(self) -> None:
         """A frame without a sighting: a track being confirmed after a silence must start again."""
         self._candidate = None
+
+    def retarget(self) -> None:
+        """The operator picked a new target: its first point re-seeds the filter unless it agrees
+        with the estimate (FilterConfig.retarget_reseeds_ground)."""
+        self._new_target = self.cfg.retarget_reseeds_ground
 
     def update(self, point_ne: np.ndarray, t: float, measurement_std: float | None = None) -> bool:
         z = np.asarray(point_ne, dtype=float)
@@ -180,6 +191,12 @@ class GroundFilter(_CVFilter):
             self.reset(z, t)
             return True
         self.predict_to(t)
+        if self._new_target:
+            self._new_target = False
+            self._candidate = None
+            if _gate(self.kf, z) > self.cfg.gate_mahalanobis:
+                self.reset(z, t)
+                return True
         stale = t - (self.last_update or t) > self.cfg.max_coast_s
         if stale and self.cfg.reacquire_sightings > 1:
             # After a long silence the gate has grown tens of metres wide and the estimate says

@@ -1,6 +1,6 @@
-"""The overlay video of a replayed flight: each stored frame with the tracker box (green), the
-filter's box (yellow), the true box when the simulator recorded one (blue), and the state and
-setpoint in text. Written with OpenCV's VideoWriter (mp4v), so any player opens it."""
+"""The overlay video of a replayed flight: each stored frame with the tracker box (green; grey
+where the tracker kept its box without finding the target), the filter's box (yellow), the true
+box when the simulator recorded one (blue), and the state and setpoint in text. Written with OpenCV's VideoWriter (mp4v), so any player opens it."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from .replay import ReplayResult
 
 log = logging.getLogger(__name__)
 
-GREEN, YELLOW, BLUE, WHITE = (40, 230, 60), (0, 215, 255), (255, 120, 40), (255, 255, 255)  # BGR
+GREEN, YELLOW, BLUE, WHITE, GREY = (40, 230, 60), (0, 215, 255), (255, 120, 40), (255, 255, 255), (150, 150, 150)  # BGR
 
 
 def _rect(image: np.ndarray, box, colour, thickness: int = 2) -> None:
@@ -61,8 +61,9 @@ def write_overlay_video(recording: Recording, result: ReplayResult, path: str | 
             image = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
             _rect(image, row.truth_box, BLUE, 1)
             _rect(image, row.filter_box, YELLOW, 1)
-            _rect(image, row.box, GREEN, 2)
-            lines = [f"t {row.t - rows[0].t:6.2f} s  frame {row.frame_index}  score {row.score:.2f}"]
+            _rect(image, row.box, GREEN if row.found else GREY, 2)
+            lines = [f"t {row.t - rows[0].t:6.2f} s  frame {row.frame_index}  score {row.score:.2f}"
+                     + ("" if row.found else "  not found")]
             k = bisect.bisect_right(tick_times, row.t) - 1
             if k >= 0:
                 tick = result.ticks[k]

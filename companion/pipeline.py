@@ -103,8 +103,10 @@ class FollowPipeline:
         self.target_time: float | None = None  # capture time of the newest accepted ground measurement
 
     def retarget(self) -> None:
-        """A new target box from the operator: the old box track says nothing about it."""
+        """A new target box from the operator: the old box track says nothing about it, and the
+        ground estimate re-seeds on the new target's first point unless that agrees with it."""
         self.box_filter = BoxFilter(self.filter_cfg)
+        self.ground_filter.retarget()
 
     def activate(self, vehicle_velocity_ned) -> None:
         self.controller.activate(np.asarray(vehicle_velocity_ned, dtype=float))

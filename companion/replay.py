@@ -50,6 +50,7 @@ class FrameRow:
     filter_box: tuple | None
     truth_box: tuple | None
     recorded_box: tuple | None
+    found: bool = True  # False: the tracker kept its box without seeing the target
 
 
 @dataclass
@@ -72,10 +73,10 @@ class ReplayResult:
 def build_pipeline(config: dict) -> FollowPipeline:
     try:
         mission, camera = config["mission"], config["camera"]
-        # runs recorded before these settings existed flew unguided, re-seeded on one far point
-        # and extrapolated the box's size
+        # runs recorded before these settings existed flew unguided, re-seeded on one far point,
+        # extrapolated the box's size and kept the ground estimate through an operator's retarget
         filter_cfg = {"guide_tracker": False, "reacquire_sightings": 1, "box_size_model": "velocity",
-                      **mission["filter"]}
+                      "retarget_reseeds_ground": False, **mission["filter"]}
         return FollowPipeline(CameraModel(**camera), FollowConfig(**mission["follow"]),
                               SafetyConfig(**mission["safety"]), FilterConfig(**filter_cfg))
     except (KeyError, TypeError, ValueError) as exc:
@@ -153,7 +154,7 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
             bf = pipeline.box_filter
             result.frames.append(FrameRow(index, float(ev["capture_time"]), box, score,
                                           bf.box_at(float(ev["capture_time"])) if bf.last_update is not None else None,
-                                          truth_box, recorded_box))
+                                          truth_box, recorded_box, found))
         elif topic == "/companion/tick":
             inputs = TickInputs.from_dict(ev)
             out = pipeline.tick(inputs)
