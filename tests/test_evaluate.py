@@ -57,6 +57,12 @@ def test_two_trackers_report_tables_and_plots_agree(otb_benchmark, tmp_path):
         assert float(rows[name]["succ"]) == pytest.approx(100 * t["auc"], abs=0.051)
         assert float(rows[name]["prec"]) == pytest.approx(100 * t["precision"], abs=0.051)
     assert "| opencv-mil |" in (out / "table.md").read_text()
+    with open(out / "sequences.csv") as fh:
+        per_seq = list(csv.DictReader(fh))
+    assert len(per_seq) == 6
+    for r in per_seq:
+        s = report["trackers"][r["tracker"]]["sequences"][r["sequence"]]
+        assert float(r["prec"]) == pytest.approx(100 * s["precision"], abs=0.051)
     assert (out / "plots" / "overall.png").stat().st_size > 10_000
 
 

@@ -1,5 +1,5 @@
 """Analysis of finished result files: metrics per tracker, per sequence and per attribute;
-a table like the paper's Table 1 (Markdown and CSV); plots; the JSON report."""
+a table like the paper's Table 1 and one per sequence (Markdown and CSV); plots; the JSON report."""
 
 from __future__ import annotations
 
@@ -22,7 +22,8 @@ def _mean(values: list[float]) -> float:
 
 
 def analyse(out: str | Path, benchmark: str, sequences: list[BenchmarkSequence], trackers: list[str]) -> dict:
-    """Read every tracker's results, score them, write table.md, table.csv, report.json and plots."""
+    """Read every tracker's results, score them, write table.md, table.csv, sequences.md,
+    sequences.csv, report.json and plots."""
     out = Path(out)
     report: dict = {"benchmark": benchmark, "sequences": len(sequences), "trackers": {}}
     overall: dict[str, AggregateScore] = {}
@@ -86,3 +87,32 @@ def write_tables(report: dict, out: Path) -> None:
         writer.writeheader()
         for r in rows:
             writer.writerow({"benchmark": bench, **r})
+    write_sequence_tables(report, out)
+
+
+def write_sequence_tables(report: dict, out: Path) -> None:
+    """sequences.md and sequences.csv: precision and success AUC per sequence and tracker. On a
+    few short sequences the aggregate is decided by one or two of them, tracked or lost almost as
+    a whole; this is where that shows."""
+    trackers = [r["tracker"] for r in table_rows(report)]
+    names = sorted({seq for t in report["trackers"].values() for seq in t["sequences"]})
+    lines = ["| Sequence | " + " | ".join(f"{t} Prec. / Succ." for t in trackers) + " |",
+             "|---|" + "---|" * len(trackers)]
+    for seq in names:
+        cells = []
+        for t in trackers:
+            s = report["trackers"][t]["sequences"].get(seq)
+            cells.append("-" if s is None else f"{_fmt(s['precision'])} / {_fmt(s['auc'])}")
+        lines.append(f"| {seq} | " + " | ".join(cells) + " |")
+    (out / "sequences.md").write_text("\n".join(lines) + "\n")
+    with open(out / "sequences.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=["benchmark", "sequence", "tracker", "prec", "succ", "norm_prec",
+                                                "frames_scored"])
+        writer.writeheader()
+        for seq in names:
+            for t in trackers:
+                s = report["trackers"][t]["sequences"].get(seq)
+                if s is not None:
+                    writer.writerow({"benchmark": report["benchmark"], "sequence": seq, "tracker": t,
+                                     "prec": _fmt(s["precision"]), "succ": _fmt(s["auc"]),
+                                     "norm_prec": _fmt(s["norm_precision"]), "frames_scored": s["frames_scored"]})

@@ -14,7 +14,7 @@ from .common import CommandError, benchmark_sequences
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="one-pass evaluation on a benchmark (success/precision, table, plots)",
                        description="Runs each tracker over the benchmark (resuming finished sequences), then scores "
-                                   "them like the OTB/UAV toolkits and writes table.md, table.csv, report.json and "
+                                   "them like the OTB/UAV toolkits and writes table.md, table.csv, sequences.md/.csv, report.json and "
                                    "plots under --out.")
     p.add_argument("--dataset", required=True, help="otb, dtb70, sot-train, uav123, uav123_10fps, uav20l, visdrone, "
                    "uavdt, uavtrack112, synthetic, or rendered (sim_bridge's camera)")
@@ -62,5 +62,5 @@ def run(args: argparse.Namespace) -> int:
         for r in table_rows(report):
             print(f"{r['tracker']:24s} {r['prec']:>6s} {r['succ']:>6s} {r['norm_prec']:>6s} {r['fps']:>7s} "
                   f"{r['energy_mj']:>8s}")
-        print(f"wrote {args.out}/table.md, table.csv, report.json and plots/")
+        print(f"wrote {args.out}/table.md, table.csv, sequences.md, sequences.csv, report.json and plots/")
     return 0
