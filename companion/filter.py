@@ -188,6 +188,7 @@ class GroundFilter(_CVFilter):
         if measurement_std is not None:
             self.kf.R = np.eye(2) * max(measurement_std, 0.1) ** 2
         if not self.initialised:
+            self._new_target = False
             self.reset(z, t)
             return True
         self.predict_to(t)
