@@ -1,6 +1,7 @@
 """The overlay video of a replayed flight: each stored frame with the tracker box (green; grey
 where the tracker kept its box without finding the target), the filter's box (yellow), the true
-box when the simulator recorded one (blue), and the state and setpoint in text. Written with OpenCV's VideoWriter (mp4v), so any player opens it."""
+box when the simulator recorded one (blue), and the state and setpoint in text. Written with
+OpenCV's VideoWriter (mp4v), so any player opens it."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from .replay import ReplayResult
 
 log = logging.getLogger(__name__)
 
-GREEN, YELLOW, BLUE, WHITE, GREY = (40, 230, 60), (0, 215, 255), (255, 120, 40), (255, 255, 255), (150, 150, 150)  # BGR
+# BGR
+GREEN, YELLOW, BLUE, WHITE, GREY = (40, 230, 60), (0, 215, 255), (255, 120, 40), (255, 255, 255), (150, 150, 150)
 
 
 def _rect(image: np.ndarray, box, colour, thickness: int = 2) -> None:

@@ -14,8 +14,8 @@ from .common import CommandError, benchmark_sequences
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="one-pass evaluation on a benchmark (success/precision, table, plots)",
                        description="Runs each tracker over the benchmark (resuming finished sequences), then scores "
-                                   "them like the OTB/UAV toolkits and writes table.md, table.csv, sequences.md/.csv, report.json and "
-                                   "plots under --out.")
+                                   "them like the OTB/UAV toolkits and writes table.md, table.csv, sequences.md, "
+                                   "sequences.csv, report.json and plots under --out.")
     p.add_argument("--dataset", required=True, help="otb, dtb70, sot-train, uav123, uav123_10fps, uav20l, visdrone, "
                    "uavdt, uavtrack112, synthetic, or rendered (sim_bridge's camera)")
     p.add_argument("--root", help="benchmark folder (not for synthetic)")
