@@ -14,7 +14,10 @@ PATHS = COMPUTE_PATHS + ("onnxruntime", "onnxruntime-int8")
 # size moved toward the network's by size_lr x score per frame, the box held when the score is
 # below lost_score. "ostrack" takes the network's box as is, as OSTrack's tracker (and SPEC 4.4)
 # does. Chosen on synthetic seeds 6000-6029 and the closed loop, not on the reported benchmarks.
-POSTPROCESS: dict[str, dict[str, float | None]] = {
+# "damped-flip" is "damped" with the network's maps averaged over the crops and their mirror
+# images (RuntimeConfig.flip_average), at twice the network time.
+POSTPROCESS: dict[str, dict[str, float | bool | None]] = {
     "damped": {"size_lr": 0.2, "lost_score": 0.4},
+    "damped-flip": {"size_lr": 0.2, "lost_score": 0.4, "flip_average": True},
     "ostrack": {"size_lr": None, "lost_score": 0.0},
 }

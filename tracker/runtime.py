@@ -80,6 +80,11 @@ class RuntimeConfig:
     # Defaults: tracker.paths.POSTPROCESS["damped"]; POSTPROCESS["ostrack"] turns both off.
     size_lr: float | None = POSTPROCESS["damped"]["size_lr"]
     lost_score: float = POSTPROCESS["damped"]["lost_score"]  # type: ignore[assignment]
+    # flip_average runs the network a second time on the mirrored crops (training flips pairs
+    # left-right half the time, so both views are in its distribution) and averages the two
+    # maps, the mirror's mapped back: a two-view ensemble of one model for twice the network
+    # time. Off by default; docs/demo-model-experiments.md has the rule it was judged by.
+    flip_average: bool = False
 
     def __post_init__(self) -> None:
         if self.size_lr is not None and not 0.0 < self.size_lr <= 1.0:
@@ -163,7 +168,21 @@ def describe_postprocess(config: RuntimeConfig) -> str:
     """The box post-processing in words, for start-up logs."""
     size = "network size as is" if config.size_lr is None else f"size damped by {config.size_lr:g} x score"
     held = f"box held below score {config.lost_score:g}" if config.lost_score > 0 else "never held"
-    return f"{size}, {held}"
+    mirror = ", maps averaged with the mirrored crops'" if config.flip_average else ""
+    return f"{size}, {held}{mirror}"
+
+
+def average_with_mirror(out, mirrored) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(score, size, offset) maps averaged with those of the left-right mirrored crops.
+
+    The mirror's maps are flipped back along the width. A box centre at column c + o in the
+    original is at column (W-1-c) + (1-o) in the mirror, so the mirror's x offsets read as
+    1 - o; sizes and y offsets carry over as they are."""
+    score = (out.score + mirrored.score.float().flip(-1)) / 2
+    size = (out.size + mirrored.size.float().flip(-1)) / 2
+    back = mirrored.offset.float().flip(-1)
+    offset = (out.offset + torch.cat([1.0 - back[:, :1], back[:, 1:]], dim=1)) / 2
+    return score, size, offset
 
 
 def hann2d(size: int) -> np.ndarray:
@@ -262,7 +281,11 @@ class SpikingTracker:
         self.last_inputs = (template1, template2, search)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._autocast):
             out = self.model(template1, template2, search)
+            mirrored = (self.model(template1.flip(-1), template2.flip(-1), search.flip(-1))
+                        if self.config.flip_average else None)
         out.score, out.size, out.offset = out.score.float(), out.size.float(), out.offset.float()
+        if mirrored is not None:
+            out.score, out.size, out.offset = average_with_mirror(out, mirrored)
         return out
 
     def decode(self, out) -> tuple[torch.Tensor, torch.Tensor]:
