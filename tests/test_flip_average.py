@@ -60,3 +60,18 @@ def test_flip_average_runs_the_network_again_on_the_mirrored_crops(rng):
     for original, mirror in zip(*calls):
         assert torch.equal(mirror, original.flip(-1))
     assert result.valid and np.isfinite(result.box).all()
+
+
+def test_evaluation_prices_both_passes_per_frame(tmp_path):
+    from training.datasets.benchmarks import synthetic_sequences
+    from training.evaluate import TrackerSpec, run_sequence
+
+    seq = synthetic_sequences([5], 6)[0]
+    records = {}
+    for post in ("damped", "damped-flip"):
+        torch.manual_seed(0)  # the same fresh weights for both
+        records[post] = run_sequence(TrackerSpec("statrack_tiny", postprocess=post), seq, tmp_path / post)
+    assert records["damped"]["network_passes_per_frame"] == 1.0
+    assert records["damped-flip"]["network_passes_per_frame"] == 2.0
+    # the same weights on mirror images fire alike, so a frame costs about twice as much
+    assert 1.6 < records["damped-flip"]["energy_mj"] / records["damped"]["energy_mj"] < 2.4

@@ -123,8 +123,10 @@ def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: 
               "fingerprint": fingerprint if fingerprint is not None else spec.fingerprint()}
     if isinstance(meter, EnergyMeter):
         energy = meter.report()
-        record.update(energy_mj=energy.energy_mj, ann_energy_mj=energy.ann_energy_mj,
-                      mean_firing_rate=energy.mean_firing_rate)
+        # The meter prices one network pass; with flip_average a tracked frame costs two.
+        passes = meter.frames / len(results) if results else 1.0
+        record.update(energy_mj=energy.energy_mj * passes, ann_energy_mj=energy.ann_energy_mj * passes,
+                      mean_firing_rate=energy.mean_firing_rate, network_passes_per_frame=passes)
     txt, js = result_paths(out, spec.label, seq.name)
     txt.parent.mkdir(parents=True, exist_ok=True)
     _atomic_write(txt, "\n".join(",".join(f"{v:.2f}" for v in row) for row in boxes) + "\n")
