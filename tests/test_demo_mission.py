@@ -31,4 +31,5 @@ def test_demo_model_keeps_the_target_in_view_for_the_whole_mission(tmp_path):
     assert r["tracker_iou_mean"] > 0.5, (keep, r)
     assert r["frames_not_found"] < 0.05 * r["frames"], (keep, r)  # ~1% on the recorded seed-0 flights
     assert abs(r["distance_error_m"]["mean"]) < 3.0, (keep, r)
-    assert "size damped by 0.2 x score, box held below score 0.4" in proc.stderr
+    assert ("size damped by 0.2 x score, box held below score 0.4, maps averaged with the mirrored crops'"
+            in proc.stderr)

@@ -10,14 +10,16 @@ COMPUTE_PATHS = ("reference", "fast-fp32", "fast-bf16", "compiled-fp32", "compil
 # every path a user can name: the torch ones and the ONNX export on onnxruntime
 PATHS = COMPUTE_PATHS + ("onnxruntime", "onnxruntime-int8")
 
-# Box post-processing presets (RuntimeConfig.size_lr, .lost_score). "damped" is the default:
+# Box post-processing presets (RuntimeConfig.size_lr, .lost_score, .flip_average). "damped":
 # size moved toward the network's by size_lr x score per frame, the box held when the score is
-# below lost_score. "ostrack" takes the network's box as is, as OSTrack's tracker (and SPEC 4.4)
-# does. Chosen on synthetic seeds 6000-6029 and the closed loop, not on the reported benchmarks.
-# "damped-flip" is "damped" with the network's maps averaged over the crops and their mirror
-# images (RuntimeConfig.flip_average), at twice the network time.
+# below lost_score. "damped-flip", the default of `statrack fly` and `statrack eval`: the same,
+# with the network's maps averaged over the crops and their mirror images, at twice the network
+# time. "ostrack" takes the network's box as is, as OSTrack's tracker (and SPEC 4.4) does.
+# Chosen on held-out synthetic seeds, the harder real split and the closed loop, not on the
+# reported benchmarks (docs/demo-model-experiments.md).
 POSTPROCESS: dict[str, dict[str, float | bool | None]] = {
     "damped": {"size_lr": 0.2, "lost_score": 0.4},
     "damped-flip": {"size_lr": 0.2, "lost_score": 0.4, "flip_average": True},
     "ostrack": {"size_lr": None, "lost_score": 0.0},
 }
+DEFAULT_POSTPROCESS = "damped-flip"

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from tracker.paths import DEFAULT_POSTPROCESS
+
 from .datasets.benchmarks import BenchmarkSequence
 from .metrics import valid_ground_truth
 
@@ -40,7 +42,7 @@ class TrackerSpec:
     checkpoint: str | None = None
     mode: str = "integer"
     path: str = "reference"
-    postprocess: str = "damped"  # a key of tracker.paths.POSTPROCESS (spiking trackers only)
+    postprocess: str = DEFAULT_POSTPROCESS  # a key of tracker.paths.POSTPROCESS (spiking trackers only)
 
     @property
     def label(self) -> str:

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from tracker.paths import POSTPROCESS
+from tracker.paths import DEFAULT_POSTPROCESS, POSTPROCESS
 
 from .common import CommandError, benchmark_sequences
 
@@ -28,8 +28,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", type=int, default=120, help="synthetic / rendered: frames per sequence")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (one sequence each)")
     p.add_argument("--mode", choices=["integer", "spikes"], default="integer")
-    p.add_argument("--postprocess", choices=list(POSTPROCESS), default="damped",
-                   help="spiking trackers' box post-processing: damped (default: size damped by score, box held "
+    p.add_argument("--postprocess", choices=list(POSTPROCESS), default=DEFAULT_POSTPROCESS,
+                   help="spiking trackers' box post-processing: damped-flip (default, as statrack fly: damped "
+                        "with the maps averaged over the mirrored crops), damped (size damped by score, box held "
                         "when the score is low) or ostrack (the network's box as is, as the paper's toolkit)")
     p.add_argument("--json", action="store_true", help="print the JSON report")
     p.set_defaults(run=run)

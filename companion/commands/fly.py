@@ -14,7 +14,7 @@ from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from tracker.paths import PATHS, POSTPROCESS
+from tracker.paths import DEFAULT_POSTPROCESS, PATHS, POSTPROCESS
 
 from .common import CommandError, parse_box
 
@@ -44,9 +44,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="spiking tracker compute path; auto = the fastest one that stays exact to the fp32 "
                         "reference: int8 for a checkpoint on the int8 weight grid (the shipped demo model), "
                         "the reference itself for float weights")
-    p.add_argument("--postprocess", choices=list(POSTPROCESS), default="damped",
-                   help="spiking tracker box post-processing: damped (size damped by score, box held when the "
-                        "score is low) or ostrack (the network's box as is)")
+    p.add_argument("--postprocess", choices=list(POSTPROCESS), default=DEFAULT_POSTPROCESS,
+                   help="spiking tracker box post-processing: damped-flip (default: damped, with the network's "
+                        "maps averaged with the mirrored crops', twice the network time), damped (size damped "
+                        "by score, box held when the score is low) or ostrack (the network's box as is)")
     p.add_argument("--unguided", action="store_true",
                    help="the tracker searches around its own last box instead of the box filter's prediction")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
