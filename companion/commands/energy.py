@@ -8,6 +8,8 @@ import logging
 import torch
 from tqdm import tqdm
 
+from tracker.paths import DEFAULT_POSTPROCESS, POSTPROCESS
+
 from .common import CommandError, emit_json, first_box, image_files, parse_box, read_rgb
 
 log = logging.getLogger(__name__)
@@ -76,4 +78,7 @@ def run(args: argparse.Namespace) -> int:
                   f"{layer.energy_mj:9.5f}")
         print(f"total {report.macs / 1e9:.3f} GMACs; mean firing rate {report.mean_firing_rate:.4f}")
         print(f"SNN energy {report.energy_mj:.3f} mJ/frame; dense ANN equivalent {report.ann_energy_mj:.3f} mJ/frame")
+        if POSTPROCESS[DEFAULT_POSTPROCESS].get("flip_average"):
+            print(f"(one network pass a frame; statrack fly's default post-processing, {DEFAULT_POSTPROCESS}, runs "
+                  f"two, the crops and their mirror images: about {2 * report.energy_mj:.3f} mJ per tracked frame)")
     return 0
