@@ -69,7 +69,10 @@ def test_recorded_outputs_reproduce_the_setpoints_exactly(flight):
 
 
 def test_rerunning_the_same_checkpoint_reproduces_within_float_tolerance(flight):
-    tracker = create_tracker(str(flight["checkpoint"]), None, RuntimeConfig())
+    # the settings the flight ran with (fly's default post-processing, mirror average included)
+    flown = flight["recording"].config["tracker"]["runtime"]
+    assert flown["flip_average"] is True
+    tracker = create_tracker(str(flight["checkpoint"]), None, RuntimeConfig(**flown))
     r = replay(flight["recording"], tracker, progress=False).report
     assert r["frames_without_image"] == 0
     assert r["setpoint_sent_mismatches"] == 0
