@@ -1,6 +1,7 @@
 """Does a look-alike take the track over? Every template-update phase, replayed offline.
 
     python benchmarks/bench_template_phases.py FLIGHT.mcap [--start 70] [--end 85] [--min-iou 0,0.5]
+        [--postprocess damped-flip] [--filter box_gate_mahalanobis=4 ...]
 
 The demo mission's look-alike passes the target twice (40 s and about 73 s); at the second pass
 the tracker answers frames on it, confidently (single ones or a few in a row). Slot 2 of the template list is
@@ -12,8 +13,10 @@ whatever the recording flew), takes a snapshot at --start, and from it replays -
 once per phase of the update cycle, for each `update_min_iou` given
 (0 is the paper's rule: any confident box becomes the template; 0.5 the default). It prints,
 per phase, the IoU with the target and with the look-alike over the last 20 frames and how many
-look-alike boxes the box filter accepted; then, per setting, how many phases of the cycle end on
-the look-alike.
+look-alike boxes the box filter accepted; then, per setting, how many phases of the cycle end off
+the target (on the look-alike, or on nothing once the camera has followed the look-alike away
+from the recorded frames). `--filter KEY=VALUE` changes one box/ground filter setting from its
+default, to compare filter settings on the same phases.
 
 Needs a recording with frames (`statrack fly --sim --scenario demo --record F.mcap`); the frames
 are JPEG, so the tracker sees what the flight saw up to compression.
@@ -37,7 +40,7 @@ from companion.recording_reader import read_recording  # noqa: E402
 from companion.replay import build_pipeline  # noqa: E402
 from tracker.base import iou  # noqa: E402
 from tracker.factory import create_tracker  # noqa: E402
-from tracker.paths import POSTPROCESS  # noqa: E402
+from tracker.paths import DEFAULT_POSTPROCESS, POSTPROCESS  # noqa: E402
 from tracker.runtime import RuntimeConfig, runtime_for_path  # noqa: E402
 
 # SpikingTracker's per-video state: what a snapshot must restore (the network is shared)
@@ -87,7 +90,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--end", type=float, default=85.0)
     parser.add_argument("--min-iou", default="0,0.5", help="update_min_iou settings to compare, comma-separated")
     parser.add_argument("--phases", help="comma-separated phases to replay (default: the whole cycle)")
+    parser.add_argument("--postprocess", default=DEFAULT_POSTPROCESS, choices=sorted(POSTPROCESS),
+                        help=f"box post-processing preset (default {DEFAULT_POSTPROCESS}, as statrack fly)")
+    parser.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
+                        help="a FilterConfig setting to change from its default (repeatable)")
     args = parser.parse_args(argv)
+    filter_cfg = asdict(FilterConfig())
+    for item in args.filter:
+        key, sep, value = item.partition("=")
+        if not sep or key not in filter_cfg:
+            parser.error(f"--filter takes KEY=VALUE with KEY one of {', '.join(filter_cfg)}, got {item!r}")
+        kind = type(filter_cfg[key])
+        filter_cfg[key] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
+    try:
+        FilterConfig(**filter_cfg)
+    except ValueError as exc:
+        parser.error(str(exc))
     try:
         settings = [float(v) for v in args.min_iou.split(",")]
     except ValueError:
@@ -101,13 +119,13 @@ def main(argv: list[str] | None = None) -> int:
     before = [e for e in frames if float(e["capture_time"]) - t0 < args.start]
     window = [e for e in frames if e["topic"] == "/companion/measurement" and not e["initial"]
               and args.start <= float(e["capture_time"]) - t0 < args.end]
-    # the flight's camera, controller and governor; the box and ground filters as they are now
-    config_now = {**rec.config, "mission": {**rec.config["mission"], "filter": asdict(FilterConfig())}}
+    # the flight's camera, controller and governor; the box and ground filters as they are now (or --filter)
+    config_now = {**rec.config, "mission": {**rec.config["mission"], "filter": filter_cfg}}
     cycle = RuntimeConfig().update_interval
     phases = [int(v) for v in args.phases.split(",")] if args.phases else list(range(cycle))
     summary = {}
     for min_iou in settings:
-        runtime = runtime_for_path("auto", RuntimeConfig(**POSTPROCESS["damped"], update_min_iou=min_iou))
+        runtime = runtime_for_path("auto", RuntimeConfig(**POSTPROCESS[args.postprocess], update_min_iou=min_iou))
         tracker = create_tracker("demo", None, runtime)
         pipeline = build_pipeline(config_now)
         for ev in before:
@@ -124,16 +142,16 @@ def main(argv: list[str] | None = None) -> int:
             rows = np.array([r for r in (_step(rec, tracker, branch, ev, t0) for ev in window) if r is not None])
             last = rows[-20:]
             accepted_lookalike = int(((rows[:, 2] > 0.3) & (rows[:, 3] > 0)).sum())
-            ended_on_lookalike = last[:, 2].mean() > last[:, 1].mean()
-            lost += ended_on_lookalike
+            ended_off_target = last[:, 1].mean() < 0.3
+            lost += ended_off_target
             print(f"  phase {phase:2d}: last 20 frames IoU target {last[:, 1].mean():.2f}, look-alike "
                   f"{last[:, 2].mean():.2f}; look-alike boxes accepted {accepted_lookalike:3d}"
-                  f"{'  <- track taken over' if ended_on_lookalike else ''}", flush=True)
+                  f"{'  <- track taken over' if ended_off_target else ''}", flush=True)
         summary[min_iou] = lost
     print()
     for min_iou, lost in summary.items():
         print(f"update_min_iou {min_iou}: {lost} of {len(phases)} update "
-              f"phases end on the look-alike ({100.0 * lost / len(phases):.0f}%)")
+              f"phases end off the target ({100.0 * lost / len(phases):.0f}%)")
     return 0
 
 

@@ -21,7 +21,8 @@ from filterpy.kalman import KalmanFilter
 @dataclass(frozen=True)
 class FilterConfig:
     min_score: float = 0.3
-    gate_mahalanobis: float = 4.0  # chi-like distance: sqrt(y^T S^-1 y)
+    gate_mahalanobis: float = 4.0  # chi-like distance: sqrt(y^T S^-1 y), the ground filter's gate
+    box_gate_mahalanobis: float = 8.0  # the box filter's gate on (cx, cy, w, h)
     box_measurement_px: float = 6.0
     box_accel_px: float = 60.0
     ground_measurement_m: float = 1.5
@@ -54,6 +55,8 @@ class FilterConfig:
             raise ValueError(f"reacquire_sightings must be at least 1, got {self.reacquire_sightings}")
         if self.box_size_model not in ("walk", "velocity"):
             raise ValueError(f"box_size_model must be walk or velocity, got {self.box_size_model!r}")
+        if self.gate_mahalanobis <= 0 or self.box_gate_mahalanobis <= 0:
+            raise ValueError("the gates (gate_mahalanobis, box_gate_mahalanobis) must be positive")
         if self.box_size_rate_px <= 0:
             raise ValueError(f"box_size_rate_px must be positive, got {self.box_size_rate_px}")
 
@@ -152,7 +155,7 @@ class BoxFilter(_CVFilter):
         self.predict_to(t)
         if not found and t - (self.last_update or t) > self.cfg.max_coast_s:
             return False  # no fresh sighting to hold on to
-        if score < self.cfg.min_score or _gate(self.kf, z) > self.cfg.gate_mahalanobis * 2:
+        if score < self.cfg.min_score or _gate(self.kf, z) > self.cfg.box_gate_mahalanobis:
             return False
         self.kf.update(z)
         if found:
