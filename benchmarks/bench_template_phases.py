@@ -1,7 +1,7 @@
 """Does a look-alike take the track over? Every template-update phase, replayed offline.
 
     python benchmarks/bench_template_phases.py FLIGHT.mcap [--start 70] [--end 85] [--min-iou 0,0.5]
-        [--postprocess damped-flip] [--filter box_gate_mahalanobis=4 ...]
+        [--postprocess damped] [--filter box_gate_mahalanobis=5 ...]
 
 The demo mission's look-alike passes the target twice (40 s and about 73 s); at the second pass
 the tracker answers frames on it, confidently (single ones or a few in a row). Slot 2 of the template list is
@@ -40,7 +40,7 @@ from companion.recording_reader import read_recording  # noqa: E402
 from companion.replay import build_pipeline  # noqa: E402
 from tracker.base import iou  # noqa: E402
 from tracker.factory import create_tracker  # noqa: E402
-from tracker.paths import DEFAULT_POSTPROCESS, POSTPROCESS  # noqa: E402
+from tracker.paths import LIVE_POSTPROCESS, POSTPROCESS  # noqa: E402
 from tracker.runtime import RuntimeConfig, runtime_for_path  # noqa: E402
 
 # SpikingTracker's per-video state: what a snapshot must restore (the network is shared)
@@ -90,20 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--end", type=float, default=85.0)
     parser.add_argument("--min-iou", default="0,0.5", help="update_min_iou settings to compare, comma-separated")
     parser.add_argument("--phases", help="comma-separated phases to replay (default: the whole cycle)")
-    parser.add_argument("--postprocess", default=DEFAULT_POSTPROCESS, choices=sorted(POSTPROCESS),
-                        help=f"box post-processing preset (default {DEFAULT_POSTPROCESS}, as statrack fly)")
+    parser.add_argument("--postprocess", default=LIVE_POSTPROCESS, choices=sorted(POSTPROCESS),
+                        help=f"box post-processing preset (default {LIVE_POSTPROCESS}, as statrack fly)")
     parser.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
                         help="a FilterConfig setting to change from its default (repeatable)")
     args = parser.parse_args(argv)
-    filter_cfg = asdict(FilterConfig())
-    for item in args.filter:
-        key, sep, value = item.partition("=")
-        if not sep or key not in filter_cfg:
-            parser.error(f"--filter takes KEY=VALUE with KEY one of {', '.join(filter_cfg)}, got {item!r}")
-        kind = type(filter_cfg[key])
-        filter_cfg[key] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
     try:
-        FilterConfig(**filter_cfg)
+        filter_cfg = asdict(FilterConfig().with_overrides(args.filter))
     except ValueError as exc:
         parser.error(str(exc))
     try:

@@ -94,6 +94,9 @@ def test_help_text(args):
     (["bench", "tracker", "--models", "statrack_tiny", "--frames", "0"], "--frames must be >= 1"),
     (["energy", "--model", "opencv-mil"], "not a spiking model"),
     (["energy", "--model", "statrack_tiny", "--frames", "/nonexistent/folder"], "frame folder not found"),
+    (["fly", "--sim", "--threads", "0"], "--threads must be at least 1"),
+    (["fly", "--sim", "--filter", "box_gate=5"], "expected KEY=VALUE with KEY one of"),
+    (["fly", "--sim", "--filter", "box_gate_mahalanobis=0"], "must be positive"),
 ])
 def test_user_errors_are_one_clear_line(args, message):
     proc = statrack(*args)

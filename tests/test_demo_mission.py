@@ -7,6 +7,7 @@ Since 2026-12-15 a box the tracker kept without finding the target never moves t
 estimate, and the image filter smooths the box size without extrapolating it."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -26,10 +27,13 @@ def test_demo_model_keeps_the_target_in_view_for_the_whole_mission(tmp_path):
     r = json.loads(report.read_text())
     keep = f"(recording kept: {flight})"
     assert r["end_state"] == "hold", (keep, r["safety_events"])
-    assert r["frames"] > 1000, keep
+    # at least 3 frames a second: 1,700-2,300 on the 2-core AMX machine of 2026-12-15, 500-940 on
+    # a 2-core Skylake without VNNI, under the hypervisor's steal, on 2026-12-17
+    assert r["frames"] > 3 * 120, keep
+    assert r["torch_threads"] == max(1, (os.cpu_count() or 1) - 1), keep
     assert r["in_view_fraction"] >= 0.95, (keep, r)
     assert r["tracker_iou_mean"] > 0.5, (keep, r)
     assert r["frames_not_found"] < 0.05 * r["frames"], (keep, r)  # ~1% on the recorded seed-0 flights
     assert abs(r["distance_error_m"]["mean"]) < 3.0, (keep, r)
-    assert ("size damped by 0.2 x score, box held below score 0.4, maps averaged with the mirrored crops'"
-            in proc.stderr)
+    assert "size damped by 0.2 x score, box held below score 0.4" in proc.stderr
+    assert "mirrored" not in proc.stderr  # one network pass a frame in the live loop (tracker.paths.LIVE_POSTPROCESS)

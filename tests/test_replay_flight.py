@@ -69,9 +69,9 @@ def test_recorded_outputs_reproduce_the_setpoints_exactly(flight):
 
 
 def test_rerunning_the_same_checkpoint_reproduces_within_float_tolerance(flight):
-    # the settings the flight ran with (fly's default post-processing, mirror average included)
+    # the settings the flight ran with (fly's default post-processing: one pass, no mirror average)
     flown = flight["recording"].config["tracker"]["runtime"]
-    assert flown["flip_average"] is True
+    assert flown["flip_average"] is False and flown["lost_score"] == 0.4
     tracker = create_tracker(str(flight["checkpoint"]), None, RuntimeConfig(**flown))
     r = replay(flight["recording"], tracker, progress=False).report
     assert r["frames_without_image"] == 0

@@ -83,8 +83,9 @@ class RuntimeConfig:
     # flip_average runs the network a second time on the mirrored crops (training flips pairs
     # left-right half the time, so both views are in its distribution) and averages the two
     # maps, the mirror's mapped back: a two-view ensemble of one model for twice the network
-    # time. Off here, so that a RuntimeConfig is the network's maps as they are; the CLI's default
-    # preset (tracker.paths.DEFAULT_POSTPROCESS) turns it on (docs/demo-model-experiments.md).
+    # time. Off here, so that a RuntimeConfig is the network's maps as they are; statrack eval's
+    # default preset (tracker.paths.DEFAULT_POSTPROCESS) turns it on, statrack fly's
+    # (LIVE_POSTPROCESS) leaves it off (docs/demo-model-experiments.md).
     flip_average: bool = False
 
     def __post_init__(self) -> None:

@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"total {report.macs / 1e9:.3f} GMACs; mean firing rate {report.mean_firing_rate:.4f}")
         print(f"SNN energy {report.energy_mj:.3f} mJ/frame; dense ANN equivalent {report.ann_energy_mj:.3f} mJ/frame")
         if POSTPROCESS[DEFAULT_POSTPROCESS].get("flip_average"):
-            print(f"(one network pass a frame; statrack fly's default post-processing, {DEFAULT_POSTPROCESS}, runs "
-                  f"two, the crops and their mirror images: about {2 * report.energy_mj:.3f} mJ per tracked frame)")
+            print(f"(one network pass a frame, as statrack fly runs it; statrack eval's default post-processing, "
+                  f"{DEFAULT_POSTPROCESS}, runs two, the crops and their mirror images: about "
+                  f"{2 * report.energy_mj:.3f} mJ per tracked frame)")
     return 0

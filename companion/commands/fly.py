@@ -14,7 +14,7 @@ from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from tracker.paths import DEFAULT_POSTPROCESS, PATHS, POSTPROCESS
+from tracker.paths import LIVE_POSTPROCESS, PATHS, POSTPROCESS
 
 from .common import CommandError, parse_box
 
@@ -44,12 +44,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="spiking tracker compute path; auto = the fastest one that stays exact to the fp32 "
                         "reference: int8 for a checkpoint on the int8 weight grid (the shipped demo model), "
                         "the reference itself for float weights")
-    p.add_argument("--postprocess", choices=list(POSTPROCESS), default=DEFAULT_POSTPROCESS,
-                   help="spiking tracker box post-processing: damped-flip (default: damped, with the network's "
-                        "maps averaged with the mirrored crops', twice the network time), damped (size damped "
-                        "by score, box held when the score is low) or ostrack (the network's box as is)")
+    p.add_argument("--postprocess", choices=list(POSTPROCESS), default=LIVE_POSTPROCESS,
+                   help="spiking tracker box post-processing: damped (default: size damped by score, box held "
+                        "when the score is low), damped-flip (damped, with the network's maps averaged with the "
+                        "mirrored crops', twice the network time: statrack eval's default) or ostrack (the "
+                        "network's box as is)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads for the tracker (default: one less than the CPU count, at least 1: the "
+                        "camera, the link, the recorder and, with --sim, the simulator need a core of their own)")
     p.add_argument("--unguided", action="store_true",
                    help="the tracker searches around its own last box instead of the box filter's prediction")
+    p.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
+                   help="change one box/ground filter setting (companion.filter.FilterConfig, e.g. "
+                        "box_gate_mahalanobis=5); repeatable; the run's settings are recorded")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
     p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
     p.add_argument("--scenario", choices=["random", "demo"], default="random",
@@ -103,6 +110,32 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
     return proc, client_urls[0], client_urls[1]
 
 
+def tracker_threads(cpu_count: int | None) -> int:
+    """The tracker's default torch thread count: all cores but one. The int8 network gains ~10%
+    from a second thread on two cores, but beside the simulator, the recorder and the link a
+    second thread's OpenMP barriers wait on whichever core another process holds; on a loaded
+    two-core machine the mission's frame rate fell from ~5 to ~0.5 per second (2026-12-17)."""
+    return max(1, (cpu_count or 1) - 1)
+
+
+def _set_threads(args: argparse.Namespace) -> int:
+    import os
+
+    import torch
+
+    threads = args.threads if args.threads is not None else tracker_threads(os.cpu_count())
+    if threads < 1:
+        raise CommandError(f"--threads must be at least 1, got {threads}")
+    torch.set_num_threads(threads)
+    return threads
+
+
+def _torch_threads() -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
 def _tracker(args: argparse.Namespace):
     from companion.mission import TruthTracker
     from tracker.factory import create_tracker
@@ -148,7 +181,8 @@ def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg) -> di
         "camera": asdict(camera),
         "tracker": {"name": getattr(tracker, "name", args.tracker), "spec": args.tracker,
                     "checkpoint": _checkpoint_used(args),
-                    "runtime": asdict(runtime) if is_dataclass(runtime) else None},
+                    "runtime": asdict(runtime) if is_dataclass(runtime) else None,
+                    "torch_threads": _torch_threads()},
         "autopilot": args.autopilot, "link": args.link, "simulated": bool(args.sim), "seed": args.seed,
         "world": asdict(world_cfg) if world_cfg is not None else None,
     }
@@ -171,12 +205,18 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--tlog needs --link pymavlink (MAVSDK keeps its MAVLink traffic to itself)")
     record_cfg = RecordingConfig(image_format=args.record_format, jpeg_quality=args.record_quality,
                                  image_fps=args.record_fps)
+    try:
+        filter_cfg = FilterConfig(guide_tracker=not args.unguided).with_overrides(args.filter)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    threads = _set_threads(args)
     tracker = _tracker(args)
-    log.info("tracker: %s", getattr(tracker, "name", args.tracker))
+    log.info("tracker: %s (%d torch thread%s)", getattr(tracker, "name", args.tracker), threads,
+             "" if threads == 1 else "s")
     cfg = MissionConfig(seconds=args.seconds, takeoff=not args.no_takeoff, end_action=args.end,
                         initial_box=parse_box(args.box) if args.box else None,
                         follow=FollowConfig(standoff_m=args.distance, height_m=args.height),
-                        filter=FilterConfig(guide_tracker=not args.unguided),
+                        filter=filter_cfg,
                         ready_timeout_s=180.0)
     sim_proc = None
     source = link = recorder = tap = mission = None
@@ -234,7 +274,7 @@ def run(args: argparse.Namespace) -> int:
             except subprocess.TimeoutExpired:
                 sim_proc.kill()
     report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
-                  simulated=bool(args.sim), seed=args.seed)
+                  simulated=bool(args.sim), seed=args.seed, torch_threads=threads)
     outputs = {}
     if recording_stats is not None:
         report["recording"] = recording_stats
