@@ -60,7 +60,6 @@ class FilterConfig:
         if self.box_size_rate_px <= 0:
             raise ValueError(f"box_size_rate_px must be positive, got {self.box_size_rate_px}")
 
-
     def with_overrides(self, items: list[str]) -> "FilterConfig":
         """This config with KEY=VALUE settings changed (the CLI's --filter), each value parsed as the
         field's type; an unknown key or a bad value is a ValueError that names it."""

@@ -4,7 +4,9 @@ target in view (issue 8's 95%). The look-alike passes the target twice; before t
 guard (2026-12-14) the track went over to it in 7 of 50 replayed update phases and the vehicle
 followed it out to the geofence; with it, 1 of 50 (benchmarks/bench_template_phases.py).
 Since 2026-12-15 a box the tracker kept without finding the target never moves the ground
-estimate, and the image filter smooths the box size without extrapolating it."""
+estimate, and the image filter smooths the box size without extrapolating it. Since 2026-12-17
+the live loop runs one network pass a frame (CI lost this flight with the mirror average) on
+all cores but one."""
 
 import json
 import os

@@ -114,7 +114,7 @@ def tracker_threads(cpu_count: int | None) -> int:
     """The tracker's default torch thread count: all cores but one. The int8 network gains ~10%
     from a second thread on two cores, but beside the simulator, the recorder and the link a
     second thread's OpenMP barriers wait on whichever core another process holds; on a loaded
-    two-core machine the mission's frame rate fell from ~5 to ~0.5 per second (2026-12-17)."""
+    two-core machine the mission's frame rate fell from 5-10 to 0.5-2 per second (2026-12-17)."""
     return max(1, (cpu_count or 1) - 1)
 
 
