@@ -94,7 +94,8 @@ class SimCameraBridge:
         self.telemetry_hz = telemetry_hz
         self.target_system = target_system
         self.poses = PoseBuffer()
-        self.conn = mavutil.mavlink_connection(url, source_system=target_system, source_component=100)
+        # tcp: the simulator may still be starting: ten one-second tries, not pymavlink's three
+        self.conn = mavutil.mavlink_connection(url, source_system=target_system, source_component=100, retries=10)
         self.gimbal_pitch_deg: float | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._receive, name="sim-bridge", daemon=True)

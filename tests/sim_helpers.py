@@ -47,7 +47,8 @@ class Client:
     """A pymavlink client that acts on the newest state (the queue is drained, §9)."""
 
     def __init__(self, url: str, sysid: int = 255) -> None:
-        self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=190)
+        # tcp: ten one-second tries while the simulator process starts (pymavlink's default is 3)
+        self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=190, retries=10)
         self.target = (1, 1)
         self.autopilot_heartbeat = None
 

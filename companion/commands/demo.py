@@ -14,7 +14,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from .common import build_tracker, emit_json
@@ -35,6 +34,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch  # here, not at import: every statrack command (sim too) imports this module
+
     from tracker.base import iou
     from tracker.energy import EnergyMeter
     from training.datasets.synthetic import make_clip

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import logging
 
-import torch
 from tqdm import tqdm
 
 from tracker.paths import DEFAULT_POSTPROCESS, POSTPROCESS
@@ -35,6 +34,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch  # here, not at import: every statrack command (sim too) imports this module
+
     from tracker.energy import EnergyMeter, random_inputs
     from tracker.spiking import FiringRateProbe
 

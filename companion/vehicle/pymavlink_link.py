@@ -24,6 +24,9 @@ from pymavlink import mavutil  # noqa: E402
 from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude  # noqa: E402
 
 log = logging.getLogger(__name__)
+
+# one-second tries to open a tcp: link before giving up (pymavlink's default is 3)
+TCP_CONNECT_RETRIES = 10
 mav = mavutil.mavlink
 
 VELOCITY_YAW_RATE_MASK = 1479  # use vx, vy, vz and yaw_rate; ignore position, acceleration, yaw
@@ -44,7 +47,10 @@ class PymavlinkLink:
         self.source_component = source_component
         self.telemetry_hz = telemetry_hz
         try:
-            self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component)
+            # tcp: an autopilot (SITL, or the simulator fly --sim has just started) may still be
+            # coming up: keep trying for TCP_CONNECT_RETRIES seconds, not pymavlink's 3
+            self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
+                                                   retries=TCP_CONNECT_RETRIES)
         except Exception as exc:  # pymavlink raises many types for bad URLs / refused sockets
             raise LinkError(f"cannot open MAVLink connection {url!r}: {exc}") from None
         self.state = VehicleState()
