@@ -130,12 +130,6 @@ def _set_threads(args: argparse.Namespace) -> int:
     return threads
 
 
-def _torch_threads() -> int:
-    import torch
-
-    return torch.get_num_threads()
-
-
 def _tracker(args: argparse.Namespace):
     from companion.mission import TruthTracker
     from tracker.factory import create_tracker
@@ -172,7 +166,7 @@ def _checkpoint_used(args: argparse.Namespace) -> str | None:
     return None
 
 
-def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg) -> dict:
+def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg, threads: int) -> dict:
     runtime = getattr(tracker, "config", None)
     return {
         "argv": sys.argv[1:],
@@ -182,7 +176,7 @@ def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg) -> di
         "tracker": {"name": getattr(tracker, "name", args.tracker), "spec": args.tracker,
                     "checkpoint": _checkpoint_used(args),
                     "runtime": asdict(runtime) if is_dataclass(runtime) else None,
-                    "torch_threads": _torch_threads()},
+                    "torch_threads": threads},
         "autopilot": args.autopilot, "link": args.link, "simulated": bool(args.sim), "seed": args.seed,
         "world": asdict(world_cfg) if world_cfg is not None else None,
     }
@@ -246,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
             camera = CameraModel()
         link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot)
         if record_path is not None:
-            recorder = Recorder(record_path, _run_config(args, cfg, camera, tracker, world_cfg), record_cfg)
+            recorder = Recorder(record_path, _run_config(args, cfg, camera, tracker, world_cfg, threads), record_cfg)
             log.info("recording to %s", record_path)
         if isinstance(link, PymavlinkLink) and (recorder is not None or args.tlog):
             tap = MavlinkTap(args.tlog, recorder)
