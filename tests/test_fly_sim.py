@@ -208,12 +208,20 @@ def test_crossing_the_geofence_returns_home(tmp_path):
 
 
 def _ground_station_session(gcs, **_):
-    """A ground station asks for the camera's capabilities, watches the status, then stops tracking."""
+    """A ground station asks for the camera's capabilities, watches the status, then stops tracking.
+
+    Like a real ground station it repeats an unanswered request: the first one can be lost while
+    the simulator has not yet heard from the companion on its link, so it has nowhere to route it.
+    Each wait has a deadline; none is a fixed sleep.
+    """
     gcs.wait_heartbeat()  # a udpin endpoint can only answer once it has heard from the autopilot
-    gcs.conn.mav.command_long_send(1, 191, 512, 0, 259, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE(CAMERA_INFORMATION)
-    info = gcs.conn.recv_match(type="CAMERA_INFORMATION", blocking=True, timeout=5)
+    info = None
+    deadline = time.monotonic() + 20.0
+    while info is None and time.monotonic() < deadline:
+        gcs.conn.mav.command_long_send(1, 191, 512, 0, 259, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE(CAMERA_INFORMATION)
+        info = gcs.conn.recv_match(type="CAMERA_INFORMATION", blocking=True, timeout=1.0)
     _ground_station_session.info = info
-    status = gcs.conn.recv_match(type="CAMERA_TRACKING_IMAGE_STATUS", blocking=True, timeout=5)
+    status = gcs.conn.recv_match(type="CAMERA_TRACKING_IMAGE_STATUS", blocking=True, timeout=10.0)
     _ground_station_session.status = status
     gcs.conn.mav.command_long_send(1, 191, 2010, 0, 0, 0, 0, 0, 0, 0, 0)  # MAV_CMD_CAMERA_STOP_TRACKING
 
