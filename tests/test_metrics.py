@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from training.metrics import aggregate, iou_per_frame, score_sequence
+from tracker.base import iou, iou_per_frame, valid_boxes
+from training.metrics import aggregate, score_sequence
 
 GT = np.array([[0.0, 0.0, 10.0, 10.0]] * 5)
 
@@ -65,3 +66,15 @@ def test_benchmark_score_is_the_mean_of_sequence_curves():
     b = score_sequence(shifted, GT)
     agg = aggregate([a, b])
     assert agg.auc == pytest.approx((a.auc + b.auc) / 2) and agg.sequences == 2
+
+
+def test_one_iou_rule_for_single_boxes_and_rows():
+    a = np.array([[0, 0, 10, 10], [0, 0, 10, 10], [5, 5, 10, 10], [np.nan, 0, 10, 10], [0, 0, -4, 10],
+                  [0, 0, 10, 10], [20, 20, 5, 5]], dtype=float)
+    b = np.array([[0, 0, 10, 10], [5, 0, 10, 10], [0, 0, 10, 10], [0, 0, 10, 10], [0, 0, 10, 10],
+                  [0, 0, np.inf, 10], [0, 0, 5, 5]], dtype=float)
+    expected = [1.0, 50 / 150, 25 / 175, 0.0, 0.0, 0.0, 0.0]
+    assert iou_per_frame(a, b) == pytest.approx(expected)
+    # a box with one non-finite number is a miss, not a box at 0 (it was one before the rules were merged)
+    assert [iou(x, y) for x, y in zip(a, b)] == iou_per_frame(a, b).tolist()
+    assert valid_boxes(a).tolist() == [True, True, True, False, False, True, True]

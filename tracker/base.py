@@ -6,7 +6,6 @@ coordinates of the frame, (x, y) the top-left corner.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -113,13 +112,27 @@ def clip_box(box: np.ndarray, width: int, height: int, margin: float = 10.0) -> 
     return np.array([x1, y1, w, h], dtype=np.float64)
 
 
-def iou(a: np.ndarray | tuple, b: np.ndarray | tuple) -> float:
-    """Intersection over union of two (x, y, w, h) boxes; 0 when either has no area."""
-    ax, ay, aw, ah = (float(v) for v in a)
-    bx, by, bw, bh = (float(v) for v in b)
-    if aw <= 0 or ah <= 0 or bw <= 0 or bh <= 0 or not all(map(math.isfinite, (ax, ay, aw, ah, bx, by, bw, bh))):
-        return 0.0
-    iw = max(0.0, min(ax + aw, bx + bw) - max(ax, bx))
-    ih = max(0.0, min(ay + ah, by + bh) - max(ay, by))
+def valid_boxes(boxes: np.ndarray) -> np.ndarray:
+    """[N] bool: the rows of an [N, 4] x, y, w, h array that are finite and have an area. Datasets
+    mark a missing target with NaN or zero rows; evaluation scores only the valid ones."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    return np.isfinite(boxes).all(axis=1) & (boxes[:, 2] > 0) & (boxes[:, 3] > 0)
+
+
+def iou_per_frame(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[N] intersection over union of two [N, 4] arrays of (x, y, w, h) boxes, row by row; 0 where
+    either box is not finite or has no area, so a lost or unusable box scores as a miss."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    valid = valid_boxes(a) & valid_boxes(b)
+    a, b = np.where(valid[:, None], a, 0.0), np.where(valid[:, None], b, 0.0)
+    iw = np.clip(np.minimum(a[:, 0] + a[:, 2], b[:, 0] + b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0.0, None)
+    ih = np.clip(np.minimum(a[:, 1] + a[:, 3], b[:, 1] + b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0.0, None)
     inter = iw * ih
-    return inter / (aw * ah + bw * bh - inter)
+    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
+    return np.where(valid, inter / np.where(valid, union, 1.0), 0.0)
+
+
+def iou(a: np.ndarray | tuple, b: np.ndarray | tuple) -> float:
+    """Intersection over union of two (x, y, w, h) boxes; 0 when either has no area or is not finite."""
+    return float(iou_per_frame(a, b)[0])

@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from tracker.base import valid_boxes
 from tracker.paths import DEFAULT_POSTPROCESS
 
 from .datasets.benchmarks import BenchmarkSequence
-from .metrics import valid_ground_truth
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ def result_paths(out: Path, tracker: str, sequence: str) -> tuple[Path, Path]:
 
 
 def first_valid_frame(gt: np.ndarray) -> int:
-    valid = np.flatnonzero(valid_ground_truth(gt))
+    valid = np.flatnonzero(valid_boxes(gt))
     if valid.size == 0:
         raise ValueError("no frame with a ground-truth box to initialise on")
     return int(valid[0])

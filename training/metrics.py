@@ -14,30 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tracker.base import iou_per_frame, valid_boxes
+
 IOU_THRESHOLDS = np.linspace(0.0, 1.0, 21)
 CENTRE_THRESHOLDS = np.arange(0, 51, dtype=np.float64)
 NORM_THRESHOLDS = np.arange(0, 51, dtype=np.float64) / 100.0
 PRECISION_PX = 20
 NORM_PRECISION_AT = 20  # index of 0.20
-
-
-def valid_ground_truth(gt: np.ndarray) -> np.ndarray:
-    return np.isfinite(gt).all(axis=1) & (gt[:, 2] > 0) & (gt[:, 3] > 0)
-
-
-def iou_per_frame(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """IoU of [N, 4] x, y, w, h boxes; 0 where either box is empty or not finite."""
-    pred = np.where(np.isfinite(pred), pred, 0.0)
-    gt = np.where(np.isfinite(gt), gt, 0.0)
-    x1 = np.maximum(pred[:, 0], gt[:, 0])
-    y1 = np.maximum(pred[:, 1], gt[:, 1])
-    x2 = np.minimum(pred[:, 0] + pred[:, 2], gt[:, 0] + gt[:, 2])
-    y2 = np.minimum(pred[:, 1] + pred[:, 3], gt[:, 1] + gt[:, 3])
-    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
-    area_p = np.clip(pred[:, 2], 0, None) * np.clip(pred[:, 3], 0, None)
-    area_g = np.clip(gt[:, 2], 0, None) * np.clip(gt[:, 3], 0, None)
-    union = area_p + area_g - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 def centre_errors(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -87,9 +70,9 @@ def score_sequence(pred: np.ndarray, gt: np.ndarray) -> SequenceScore:
     if pred.shape != gt.shape:
         raise ValueError(f"{len(pred)} predictions for {len(gt)} ground-truth frames")
     pred = pred.copy()
-    if valid_ground_truth(gt[:1])[0]:
+    if valid_boxes(gt[:1])[0]:
         pred[0] = gt[0]  # the toolkits count the initialisation frame as given
-    mask = valid_ground_truth(gt)
+    mask = valid_boxes(gt)
     if not mask.any():
         empty = np.zeros(21)
         return SequenceScore(empty, np.zeros(51), np.zeros(51), 0, 0.0)

@@ -22,12 +22,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from tracker.base import iou
+from tracker.base import iou, valid_boxes
 from tracker.runtime import RuntimeConfig, SpikingTracker
 
 from .datasets.benchmarks import BenchmarkSequence
 from .evaluate import first_valid_frame
-from .metrics import valid_ground_truth
 
 DEFAULT_SCALES = (0.7, 0.85, 1.0, 1.2, 1.4)
 # Larger than any probe's number of searches, so the template slots stay those of init.
@@ -120,7 +119,7 @@ def probe_scales(tracker: SpikingTracker, sequences: list[BenchmarkSequence], sc
         gt = seq.ground_truth
         start = first_valid_frame(gt)
         tracker.init(seq.frame(start), tuple(gt[start]))
-        valid = valid_ground_truth(gt)
+        valid = valid_boxes(gt)
         for i in range(start + 1, len(seq)):
             if not valid[i]:
                 continue
