@@ -20,9 +20,9 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-log = logging.getLogger(__name__)
+from tracker.frame_folders import DatasetLayoutError, frame_folder, image_files, read_rgb
 
-IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp"}
+log = logging.getLogger(__name__)
 
 
 class SourceError(RuntimeError):
@@ -116,26 +116,28 @@ class VideoSource:
 
 
 class FolderSource:
+    """The images of a folder (or of its img/ subfolder, OTB layout) in name order, one a read."""
+
     def __init__(self, folder: str | Path) -> None:
-        root = Path(folder)
-        if (root / "img").is_dir():
-            root = root / "img"
+        root = frame_folder(folder)
         if not root.is_dir():
             raise SourceError(f"image folder not found: {root}")
-        self.files = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not self.files:
-            raise SourceError(f"no images in {root}")
+        try:
+            self.files = image_files(root)
+        except DatasetLayoutError as exc:
+            raise SourceError(str(exc)) from None
         self._next = 0
 
     def read(self) -> Frame | None:
         while self._next < len(self.files):
             path = self.files[self._next]
             self._next += 1
-            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if bgr is None:
+            try:
+                image = read_rgb(path)
+            except DatasetLayoutError:
                 log.warning("skipping unreadable image %s", path)
                 continue
-            return Frame(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), time.monotonic(), self._next - 1)
+            return Frame(image, time.monotonic(), self._next - 1)
         return None
 
     def close(self) -> None:

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from training.datasets.base import DatasetLayoutError
+from tracker.frame_folders import DatasetLayoutError
 from training.datasets.benchmarks import load_benchmark, synthetic_sequences
 
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from training.datasets.base import DatasetLayoutError
+from tracker.frame_folders import DatasetLayoutError
 from training.datasets.coco import COCO17
 from training.datasets.got10k import GOT10k
 from training.datasets.lasot import LaSOT

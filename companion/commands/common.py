@@ -7,12 +7,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
+from tracker.base import valid_boxes
 from tracker.errors import StatrackError
-
-IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp"}
+from tracker.frame_folders import frame_folder, ground_truth_beside, image_files, read_boxes
 
 
 class CommandError(StatrackError, RuntimeError):
@@ -27,38 +26,26 @@ def build_tracker(spec: str, checkpoint: str | None = None, mode: str = "integer
     return create_tracker(spec, checkpoint, RuntimeConfig(mode=mode))
 
 
-def image_files(folder: str | Path) -> list[Path]:
+def frame_files(folder: str | Path) -> list[Path]:
     """Sorted image files of a folder, or of its img/ subfolder (OTB layout)."""
     root = Path(folder)
     if not root.is_dir():
         raise CommandError(f"frame folder not found: {root}")
-    if (root / "img").is_dir():
-        root = root / "img"
-    files = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    if not files:
-        raise CommandError(f"no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in {root}")
-    return files
-
-
-def read_rgb(path: Path) -> np.ndarray:
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise CommandError(f"cannot decode image {path}")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return image_files(frame_folder(root))
 
 
 def first_box(folder: str | Path) -> tuple[float, float, float, float] | None:
-    """The first non-empty row of an OTB-style groundtruth_rect.txt beside the frames, if any."""
-    root = Path(folder)
-    for candidate in (root / "groundtruth_rect.txt", root.parent / "groundtruth_rect.txt"):
-        if candidate.is_file():
-            for line in candidate.read_text().splitlines():
-                parts = [p for p in line.replace(",", " ").replace("\t", " ").split() if p]
-                if len(parts) == 4:
-                    box = tuple(float(p) for p in parts)
-                    if box[2] > 0 and box[3] > 0:
-                        return box  # type: ignore[return-value]
-    return None
+    """The first box with an area in the OTB ground truth beside the frames, if there is one:
+    earlier rows mark frames without the target."""
+    path = ground_truth_beside(folder)
+    if path is None:
+        return None
+    boxes = read_boxes(path)
+    valid = np.flatnonzero(valid_boxes(boxes))
+    if not len(valid):
+        return None
+    x, y, w, h = (float(v) for v in boxes[valid[0]])
+    return x, y, w, h
 
 
 def parse_box(text: str) -> tuple[float, float, float, float]:

@@ -9,7 +9,7 @@ from tqdm import tqdm
 
 from tracker.paths import DEFAULT_POSTPROCESS, POSTPROCESS
 
-from .common import CommandError, emit_json, first_box, image_files, parse_box, read_rgb
+from .common import CommandError, emit_json, first_box, frame_files, parse_box
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     import torch  # here, not at import: every statrack command (sim too) imports this module
 
     from tracker.energy import EnergyMeter, random_inputs
+    from tracker.frame_folders import read_rgb
     from tracker.spiking import FiringRateProbe
 
     from .common import build_tracker
@@ -48,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     model = tracker.model
     with EnergyMeter(model) as meter, FiringRateProbe(model) as probe:
         if args.frames:
-            files = image_files(args.frames)[: max(args.max_frames, 2)]
+            files = frame_files(args.frames)[: max(args.max_frames, 2)]
             if len(files) < 2:
                 raise CommandError(f"{args.frames}: need at least 2 frames (one to initialise, one to measure)")
             first = read_rgb(files[0])

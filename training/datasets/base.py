@@ -1,4 +1,4 @@
-"""The interface every training dataset offers the sampler, and shared reading helpers.
+"""The interface every training dataset offers the sampler, and the helpers its readers share.
 
 A dataset is a list of sequences. Annotations are read per sequence on demand (and a few
 hundred kept in an LRU cache); frames are decoded only when a sample needs them, so no
@@ -12,14 +12,9 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from tracker.errors import StatrackError
-
-
-class DatasetLayoutError(StatrackError, RuntimeError):
-    """The files on disk do not have the layout this reader expects; the message names the path."""
+from tracker.frame_folders import DatasetLayoutError
 
 
 @dataclass(frozen=True)
@@ -60,33 +55,6 @@ class SequenceDataset(abc.ABC):
         """[H, W, 3] uint8 RGB."""
 
 
-def require_dir(path: Path, what: str) -> Path:
-    if not path.is_dir():
-        raise DatasetLayoutError(f"{what}: expected a folder at {path}")
-    return path
-
-
-def read_boxes(path: Path) -> np.ndarray:
-    """x,y,w,h rows separated by commas, tabs or spaces; 'NaN' entries become NaN."""
-    if not path.is_file():
-        raise DatasetLayoutError(f"annotation file missing: {path}")
-    rows = []
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
-        line = line.strip()
-        if not line:
-            continue
-        parts = line.replace(",", " ").replace("\t", " ").split()
-        if len(parts) != 4:
-            raise DatasetLayoutError(f"{path}:{number}: expected 4 numbers (x,y,w,h), got {line!r}")
-        try:
-            rows.append([float(p) for p in parts])
-        except ValueError:
-            raise DatasetLayoutError(f"{path}:{number}: not numbers: {line!r}") from None
-    if not rows:
-        raise DatasetLayoutError(f"annotation file is empty: {path}")
-    return np.asarray(rows, dtype=np.float64)
-
-
 def read_flags(path: Path, count: int) -> np.ndarray:
     """One integer per line or comma-separated on one line (LaSOT); as an int array of `count`."""
     if not path.is_file():
@@ -95,14 +63,3 @@ def read_flags(path: Path, count: int) -> np.ndarray:
     if len(values) != count:
         raise DatasetLayoutError(f"{path}: {len(values)} labels for {count} frames")
     return np.asarray(values, dtype=np.int64)
-
-
-def valid_boxes(boxes: np.ndarray) -> np.ndarray:
-    return np.isfinite(boxes).all(axis=1) & (boxes[:, 2] > 0) & (boxes[:, 3] > 0)
-
-
-def read_rgb(path: Path) -> np.ndarray:
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise DatasetLayoutError(f"cannot read image {path}")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

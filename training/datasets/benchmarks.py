@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import DatasetLayoutError, read_boxes, read_rgb, require_dir
-from .synthetic import SyntheticSequence
+from tracker.frame_folders import (DatasetLayoutError, image_files, otb_boxes, otb_frames, otb_sequence_names,
+                                   read_boxes, read_rgb, require_dir)
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+from .synthetic import SyntheticSequence
 
 # Attribute names in the order of each benchmark's attribute files.
 UAV123_ATTRIBUTES = ("SV", "ARC", "LR", "FM", "FOC", "POC", "OV", "BC", "IV", "VC", "CM", "SOB")
@@ -85,16 +85,11 @@ def synthetic_sequences(seeds: list[int], frames: int = 120) -> list[BenchmarkSe
     return out
 
 
-def _images(folder: Path) -> list[Path]:
-    require_dir(folder, "frame folder")
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    if not files:
-        raise DatasetLayoutError(f"no images in {folder}")
-    return files
-
-
 def _gt(path: Path, one_based: bool) -> np.ndarray:
-    boxes = read_boxes(path)
+    return _to_zero_based(read_boxes(path), one_based)
+
+
+def _to_zero_based(boxes: np.ndarray, one_based: bool) -> np.ndarray:
     boxes[(boxes == 0).all(axis=1)] = np.nan  # 0,0,0,0 = absent
     if one_based:
         boxes[:, :2] -= 1.0
@@ -111,12 +106,8 @@ def _attributes(path: Path, names: tuple[str, ...]) -> dict[str, bool]:
 
 
 def otb_sequences(root: Path, one_based: bool = True, names: list[str] | None = None) -> list[BenchmarkSequence]:
-    root = require_dir(root, "OTB-layout root")
-    names = names or sorted(p.name for p in root.iterdir() if (p / "groundtruth_rect.txt").is_file())
-    if not names:
-        raise DatasetLayoutError(f"no <seq>/groundtruth_rect.txt under {root}")
-    return [BenchmarkSequence(n, _images(root / n / "img"), _gt(root / n / "groundtruth_rect.txt", one_based))
-            for n in names]
+    names = names or otb_sequence_names(root)
+    return [BenchmarkSequence(n, otb_frames(root, n), _to_zero_based(otb_boxes(root, n), one_based)) for n in names]
 
 
 _CONFIG_ENTRY = re.compile(
@@ -148,7 +139,7 @@ def uav123_sequences(root: Path, version: str = "UAV123", names: list[str] | Non
             folder, start, end, nz, ext = config[name]
             frames = [data / folder / f"{i:0{nz}d}.{ext}" for i in range(start, end + 1)]
         elif (data / name).is_dir():
-            frames = _images(data / name)
+            frames = image_files(data / name)
         else:
             raise DatasetLayoutError(f"UAV123: no folder {data / name} and no configSeqs.m entry for {name!r} "
                                      f"(sub-sequences need the toolkit's configSeqs.m in {root})")
@@ -163,7 +154,7 @@ def visdrone_sequences(root: Path, names: list[str] | None = None) -> list[Bench
     seqs = require_dir(root / "sequences", "VisDrone-SOT sequences folder")
     anno = require_dir(root / "annotations", "VisDrone-SOT annotations folder")
     names = names or sorted(p.stem for p in anno.glob("*.txt"))
-    return [BenchmarkSequence(n, _images(seqs / n), _gt(anno / f"{n}.txt", True),
+    return [BenchmarkSequence(n, image_files(seqs / n), _gt(anno / f"{n}.txt", True),
                               _attributes(root / "attributes" / f"{n}_attr.txt", VISDRONE_ATTRIBUTES)) for n in names]
 
 
@@ -174,7 +165,7 @@ def uavdt_sequences(root: Path, names: list[str] | None = None) -> list[Benchmar
     names = names or sorted(p.name[: -len("_gt.txt")] for p in anno.glob("*_gt.txt"))
     if not names:
         raise DatasetLayoutError(f"UAVDT: no <seq>_gt.txt files in {anno}")
-    return [BenchmarkSequence(n, _images(frames_root / n), _gt(anno / f"{n}_gt.txt", True),
+    return [BenchmarkSequence(n, image_files(frames_root / n), _gt(anno / f"{n}_gt.txt", True),
                               _attributes(anno / f"{n}_att.txt", UAVDT_ATTRIBUTES)) for n in names]
 
 
@@ -183,7 +174,7 @@ def uavtrack112_sequences(root: Path, names: list[str] | None = None) -> list[Be
     anno = require_dir(root / "anno", "UAVTrack112 annotation folder")
     data = require_dir(root / "data_seq", "UAVTrack112 frame folder")
     names = names or sorted(p.stem for p in anno.glob("*.txt"))
-    return [BenchmarkSequence(n, _images(data / n), _gt(anno / f"{n}.txt", True),
+    return [BenchmarkSequence(n, image_files(data / n), _gt(anno / f"{n}.txt", True),
                               _attributes(anno / "att" / f"{n}.txt", UAV123_ATTRIBUTES)) for n in names]
 
 

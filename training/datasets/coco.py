@@ -10,7 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import DatasetLayoutError, SequenceAnnotation, SequenceDataset, read_rgb, require_dir
+from tracker.frame_folders import DatasetLayoutError, read_rgb, require_dir
+
+from .base import SequenceAnnotation, SequenceDataset
 
 
 class COCO17(SequenceDataset):

@@ -8,8 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import (DatasetLayoutError, SequenceAnnotation, SequenceDataset, read_boxes, read_flags, read_rgb,
-                   require_dir, valid_boxes)
+from tracker.base import valid_boxes
+from tracker.frame_folders import DatasetLayoutError, read_boxes, read_rgb, require_dir
+
+from .base import SequenceAnnotation, SequenceDataset, read_flags
 
 
 class LaSOT(SequenceDataset):

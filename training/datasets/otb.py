@@ -1,6 +1,7 @@
-"""OTB-style folders, as in `../shared/data/sot-train/`: `<root>/<seq>/img/*.jpg` and
-`groundtruth_rect.txt` (x,y,w,h; commas, tabs or spaces). A row of zeros or NaN means the
-target is absent in that frame; frame i is the i-th image in sorted order."""
+"""OTB-style folders for training, as in `../shared/data/sot-train/`: `<root>/<seq>/img/*.jpg`
+and `groundtruth_rect.txt` (x,y,w,h, 0-based; commas, tabs or spaces). A row of zeros or NaN
+means the target is absent in that frame; frame i is the i-th image in sorted order. The layout
+itself is read by tracker.frame_folders, which evaluation's OTB benchmarks share."""
 
 from __future__ import annotations
 
@@ -8,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import DatasetLayoutError, SequenceAnnotation, SequenceDataset, read_boxes, read_rgb, require_dir, valid_boxes
+from tracker.base import valid_boxes
+from tracker.frame_folders import DatasetLayoutError, otb_boxes, otb_frames, otb_sequence_names, read_rgb, require_dir
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+from .base import SequenceAnnotation, SequenceDataset
 
 
 class OTBFolders(SequenceDataset):
@@ -20,15 +22,14 @@ class OTBFolders(SequenceDataset):
                  cache_size: int = 256) -> None:
         super().__init__(cache_size)
         self.root = require_dir(Path(root), "OTB-style root")
-        names = sequences or sorted(p.name for p in self.root.iterdir()
-                                    if p.is_dir() and (p / "groundtruth_rect.txt").is_file())
+        names = sequences or otb_sequence_names(self.root)
         excluded = set(exclude or [])
         unknown = sorted(excluded - set(names)) if not sequences else []
         if unknown:
             raise DatasetLayoutError(f"OTB-style: excluded sequences not found under {self.root}: {unknown}")
         self.sequences = [n for n in names if n not in excluded]
         if not self.sequences:
-            raise DatasetLayoutError(f"OTB-style: no <seq>/groundtruth_rect.txt folders under {self.root}")
+            raise DatasetLayoutError(f"OTB-style: every sequence under {self.root} is excluded")
         self._frames: dict[int, list[Path]] = {}
 
     def __len__(self) -> int:
@@ -39,12 +40,11 @@ class OTBFolders(SequenceDataset):
 
     def frame_files(self, index: int) -> list[Path]:
         if index not in self._frames:
-            img = require_dir(self.root / self.sequences[index] / "img", "OTB-style frame folder")
-            self._frames[index] = sorted(p for p in img.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            self._frames[index] = otb_frames(self.root, self.sequences[index])
         return self._frames[index]
 
     def _load_annotation(self, index: int) -> SequenceAnnotation:
-        boxes = read_boxes(self.root / self.sequences[index] / "groundtruth_rect.txt")
+        boxes = otb_boxes(self.root, self.sequences[index])
         files = self.frame_files(index)
         if len(files) != len(boxes):
             raise DatasetLayoutError(f"{self.root / self.sequences[index]}: {len(files)} frames but "

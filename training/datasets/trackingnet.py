@@ -7,7 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import DatasetLayoutError, SequenceAnnotation, SequenceDataset, read_boxes, read_rgb, require_dir, valid_boxes
+from tracker.base import valid_boxes
+from tracker.frame_folders import DatasetLayoutError, read_boxes, read_rgb, require_dir
+
+from .base import SequenceAnnotation, SequenceDataset
 
 
 class TrackingNet(SequenceDataset):
