@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from companion.recording import Recorder, RecordingConfig, encode_image
+from companion.topics import TICK
 from training.datasets.rendered import RenderedSequence
 
 
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
                 t = t0 + k / args.fps
                 rec.frame(k, t, image)
                 rec.annotations(t, (300, 200, 40, 30), (301, 201, 40, 30), (299, 200, 41, 30))
-                rec.event("/companion/tick", t, {"seq": k, "now": t, "setpoint": [1.0, 0.5, 0.0, 0.1]})
+                rec.event(TICK, t, {"seq": k, "now": t, "setpoint": [1.0, 0.5, 0.0, 0.1]})
             stats = rec.close()
             minutes = args.frames / args.fps / 60.0
             report["variants"][name] = {"mb_per_min": stats["bytes"] / 1e6 / minutes,

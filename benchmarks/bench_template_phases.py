@@ -38,6 +38,7 @@ from companion.filter import FilterConfig  # noqa: E402
 from companion.pipeline import Pose  # noqa: E402
 from companion.recording_reader import read_recording  # noqa: E402
 from companion.replay import build_pipeline  # noqa: E402
+from companion.topics import INIT, MEASUREMENT, TICK  # noqa: E402
 from tracker.base import iou  # noqa: E402
 from tracker.factory import create_tracker  # noqa: E402
 from tracker.paths import LIVE_POSTPROCESS, POSTPROCESS  # noqa: E402
@@ -63,7 +64,7 @@ def _restore(tracker, state: dict) -> None:
 def _step(rec, tracker, pipeline, ev, t0: float):
     """One recorded frame through tracker + pipeline, as the mission runs it."""
     index, t = int(ev["frame_index"]), float(ev["capture_time"])
-    if ev["topic"] == "/companion/init":  # the box reaches the filters as the next, initial measurement
+    if ev["topic"] == INIT:  # the box reaches the filters as the next, initial measurement
         tracker.init(rec.image(index), tuple(ev["box"]))
         return None
     pose = Pose.from_dict(ev["pose"])
@@ -104,13 +105,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         parser.error(f"--min-iou takes numbers like 0,0.5, got {args.min_iou!r}")
     rec = read_recording(args.recording)
-    ticks = rec.of("/companion/tick")
+    ticks = rec.of(TICK)
     if not ticks or not rec.images:
         parser.error(f"{args.recording}: needs pipeline events and frames (record without --record-format none)")
     t0 = float(ticks[0]["now"])
-    frames = [e for e in rec.events if e["topic"] in ("/companion/init", "/companion/measurement")]
+    frames = [e for e in rec.events if e["topic"] in (INIT, MEASUREMENT)]
     before = [e for e in frames if float(e["capture_time"]) - t0 < args.start]
-    window = [e for e in frames if e["topic"] == "/companion/measurement" and not e["initial"]
+    window = [e for e in frames if e["topic"] == MEASUREMENT and not e["initial"]
               and args.start <= float(e["capture_time"]) - t0 < args.end]
     # the flight's camera, controller and governor; the box and ground filters as they are now (or --filter)
     config_now = {**rec.config, "mission": {**rec.config["mission"], "filter": filter_cfg}}

@@ -26,12 +26,10 @@ from .pipeline import (CMD_HOLD, CMD_LAND, CMD_RELEASE, CMD_RESUME, CMD_RETURN, 
                        setpoint_to_list)
 from .safety import HOLD, LAND, RETURN, SafetyConfig, SafetyEvent
 from .sources import Frame, FrameSource
+from .topics import ACTIVATE, INIT, MEASUREMENT, TICK
 from .vehicle.base import LinkError, VehicleLink
 
 log = logging.getLogger(__name__)
-
-# recorded pipeline inputs/outputs (companion.recording topics), replayed in `seq` order
-INIT, ACTIVATE, MEASUREMENT, TICK = "/companion/init", "/companion/activate", "/companion/measurement", "/companion/tick"
 
 
 @dataclass(frozen=True)

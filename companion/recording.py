@@ -39,19 +39,13 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from tracker.errors import StatrackError
 
+from .topics import (ACTIVATE, ANNOTATIONS, CONFIG, IMAGE, INIT, MAVLINK_IN, MAVLINK_OUT, MEASUREMENT, SAFETY, SUMMARY,
+                     TICK, TRUTH)
+
 log = logging.getLogger(__name__)
 
 PROFILE = "statrack"
 FORMAT_VERSION = 1
-
-# topics
-CONFIG = "/run/config"
-IMAGE = "/camera/image"
-ANNOTATIONS = "/camera/annotations"
-TRUTH = "/sim/truth"
-SAFETY = "/safety/events"
-MAVLINK_IN, MAVLINK_OUT = "/mavlink/in", "/mavlink/out"
-SUMMARY = "/run/summary"
 
 _JSON_TOPICS = {
     CONFIG: "statrack.RunConfig",
@@ -59,10 +53,10 @@ _JSON_TOPICS = {
     MAVLINK_IN: "statrack.MavlinkBytes",
     MAVLINK_OUT: "statrack.MavlinkBytes",
     SUMMARY: "statrack.RunSummary",
-    "/companion/init": "statrack.TrackerInit",
-    "/companion/activate": "statrack.FollowActivate",
-    "/companion/measurement": "statrack.Measurement",
-    "/companion/tick": "statrack.SetpointTick",
+    INIT: "statrack.TrackerInit",
+    ACTIVATE: "statrack.FollowActivate",
+    MEASUREMENT: "statrack.Measurement",
+    TICK: "statrack.SetpointTick",
 }
 _PROTO_TOPICS = {IMAGE: CompressedImage, ANNOTATIONS: ImageAnnotations, SAFETY: Log}
 

@@ -27,12 +27,12 @@ from mcap.records import Channel, Footer, Header, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from . import recording as rec
+from . import topics
 from .recording import RecordingError
 
 log = logging.getLogger(__name__)
 
 MAGIC = b"\x89MCAP0\r\n"
-PIPELINE_TOPICS = ("/companion/init", "/companion/activate", "/companion/measurement", "/companion/tick")
 
 
 @dataclass
@@ -111,27 +111,27 @@ def read_recording(path: str | Path) -> Recording:
                     if channel is None:
                         raise RecordingError(f"{path}: message on unknown channel {record.channel_id}")
                     topic = channel.topic
-                    if topic == rec.CONFIG:
+                    if topic == topics.CONFIG:
                         config = _json(record.data, path, topic)
                         out.config = config
-                    elif topic in PIPELINE_TOPICS:
+                    elif topic in topics.PIPELINE:
                         events.append({"topic": topic, **_json(record.data, path, topic)})
-                    elif topic == rec.IMAGE:
+                    elif topic == topics.IMAGE:
                         image = _proto(CompressedImage, record.data, path, topic)
                         index = int(image.frame_id.split(":", 1)[1]) if ":" in image.frame_id else len(out.images)
                         out.images[index] = (image.format, image.data)
-                    elif topic == rec.TRUTH:
+                    elif topic == topics.TRUTH:
                         truth = _json(record.data, path, topic)
                         out.truth[int(truth["frame_index"])] = truth
-                    elif topic == rec.SAFETY:
+                    elif topic == topics.SAFETY:
                         entry = _proto(Log, record.data, path, topic)
                         pending_safety.append((record.log_time, entry.name, entry.message))
-                    elif topic in (rec.MAVLINK_IN, rec.MAVLINK_OUT):
+                    elif topic in (topics.MAVLINK_IN, topics.MAVLINK_OUT):
                         m = _json(record.data, path, topic)
-                        out.mavlink.append({"direction": "in" if topic == rec.MAVLINK_IN else "out",
+                        out.mavlink.append({"direction": "in" if topic == topics.MAVLINK_IN else "out",
                                             "unix_time": m["unix_time"], "type": m["type"],
                                             "data": base64.b64decode(m["data"])})
-                    elif topic == rec.SUMMARY:
+                    elif topic == topics.SUMMARY:
                         out.summary = _json(record.data, path, topic)
                 elif isinstance(record, Footer):
                     break
@@ -145,7 +145,7 @@ def read_recording(path: str | Path) -> Recording:
     if config is None:
         if truncated:
             raise RecordingError(f"{path} is damaged before its first complete chunk ({truncated}): nothing to replay")
-        raise RecordingError(f"{path} is an MCAP file but not a statrack recording (no {rec.CONFIG} message)")
+        raise RecordingError(f"{path} is an MCAP file but not a statrack recording (no {topics.CONFIG} message)")
     version = config.get("format_version")
     if not isinstance(version, int) or not isinstance(config.get("wall_time_ns"), int) \
             or not isinstance(config.get("monotonic"), (int, float)):

@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from tracker.base import SearchGuidedTracker, iou
 
+from . import topics
 from .control import FollowConfig
 from .filter import FilterConfig
 from .geometry import CameraModel
@@ -110,7 +111,7 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
     guidable = isinstance(tracker, SearchGuidedTracker)  # as the mission decides it
     for ev in tqdm(recording.events, desc="replay", unit="event", disable=not progress, dynamic_ncols=True):
         topic = ev["topic"]
-        if topic == "/companion/init":
+        if topic == topics.INIT:
             if ev.get("retarget"):
                 pipeline.retarget()
             if mode == "rerun":
@@ -120,9 +121,9 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
                                          f"({ev['frame_index']}) is not stored; cannot rerun a tracker")
                 tracker.init(image, tuple(ev["box"]))
                 tracker_ready = True
-        elif topic == "/companion/activate":
+        elif topic == topics.ACTIVATE:
             pipeline.activate(ev["velocity_ned"])
-        elif topic == "/companion/measurement":
+        elif topic == topics.MEASUREMENT:
             index = int(ev["frame_index"])
             truth = recording.truth.get(index)
             truth_box = _truth_box(truth)
@@ -155,7 +156,7 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
             result.frames.append(FrameRow(index, float(ev["capture_time"]), box, score,
                                           bf.box_at(float(ev["capture_time"])) if bf.last_update is not None else None,
                                           truth_box, recorded_box, found))
-        elif topic == "/companion/tick":
+        elif topic == topics.TICK:
             inputs = TickInputs.from_dict(ev)
             out = pipeline.tick(inputs)
             mine, theirs = setpoint_to_list(out.setpoint), ev["setpoint"]

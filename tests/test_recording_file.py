@@ -16,6 +16,7 @@ from mcap.writer import Writer
 from companion.cli import main
 from companion.recording import Recorder, RecordingConfig, RecordingError
 from companion.recording_reader import read_recording
+from companion.topics import TICK
 
 RUN = {"mission": {}, "camera": {}, "tracker": {"name": "test"}}
 
@@ -33,7 +34,7 @@ def test_round_trip_keeps_values_bit_for_bit(tmp_path):
         rec.frame(k, t0 + 0.05 * k, _image(k))
         rec.truth(k, t0 + 0.05 * k, SimpleNamespace(box=(1.5, 2.25, 10.0, 12.0), visibility=0.9, in_view=True,
                                                        target_ned=(3.0, 4.0)))
-        rec.event("/companion/tick", t0 + 0.05 * k, {"seq": k, "now": t0 + 0.05 * k, "values": values,
+        rec.event(TICK, t0 + 0.05 * k, {"seq": k, "now": t0 + 0.05 * k, "values": values,
                                                      "array": np.arange(3.0) / 7})
     rec.safety_event(t0 + 0.3, "stale", "no vision result")
     stats = rec.close({"end_state": "hold"})
@@ -41,7 +42,7 @@ def test_round_trip_keeps_values_bit_for_bit(tmp_path):
     back = read_recording(path)
     assert back.complete and back.truncated is None
     assert back.config["tracker"]["name"] == "test"
-    ticks = back.of("/companion/tick")
+    ticks = back.of(TICK)
     assert [e["seq"] for e in ticks] == list(range(20))
     assert ticks[3]["now"] == t0 + 0.15  # floats survive JSON exactly
     assert ticks[0]["values"][:6] == values[:6] and np.isnan(ticks[0]["values"][6])
@@ -79,10 +80,11 @@ def test_frame_rate_limit_stores_fewer_frames(tmp_path):
 WRITER = textwrap.dedent("""
     import sys, time
     from companion.recording import Recorder, RecordingConfig
+    from companion.topics import TICK
     rec = Recorder(sys.argv[1], {"mission": {}, "camera": {}}, RecordingConfig(flush_s=0.2))
     k = 0
     while True:
-        rec.event("/companion/tick", time.monotonic(), {"seq": k, "payload": "x" * 200})
+        rec.event(TICK, time.monotonic(), {"seq": k, "payload": "x" * 200})
         k += 1
         if k == 50:
             print("ready", flush=True)
@@ -99,7 +101,7 @@ def test_a_killed_run_leaves_a_readable_file(tmp_path):
     proc.wait(timeout=10)
     back = read_recording(path)
     assert not back.complete  # no summary, no footer
-    seqs = [e["seq"] for e in back.of("/companion/tick")]
+    seqs = [e["seq"] for e in back.of(TICK)]
     assert len(seqs) > 50 and seqs == list(range(len(seqs)))  # a gap-free prefix
 
 
@@ -108,7 +110,7 @@ def _many_chunks(path, chunk_bytes: int, count: int) -> bytes:
     t0 = time.monotonic()
     for k in range(count):
         rec.frame(k, t0 + 0.05 * k, _image(k))
-        rec.event("/companion/tick", t0 + 0.05 * k, {"seq": k})
+        rec.event(TICK, t0 + 0.05 * k, {"seq": k})
     rec.close()
     return path.read_bytes()
 
@@ -119,7 +121,7 @@ def test_truncated_file_reads_up_to_its_last_complete_chunk(tmp_path):
     cut.write_bytes(data[: len(data) // 2])
     back = read_recording(cut)
     assert back.truncated is not None
-    seqs = [e["seq"] for e in back.of("/companion/tick")]
+    seqs = [e["seq"] for e in back.of(TICK)]
     assert 0 < len(seqs) < 60 and seqs == list(range(len(seqs)))
 
 
@@ -131,7 +133,7 @@ def test_corrupt_chunk_stops_reading_there(tmp_path):
     bad.write_bytes(bytes(data))
     back = read_recording(bad)
     assert back.truncated is not None
-    assert 0 < len(back.of("/companion/tick")) < 40
+    assert 0 < len(back.of(TICK)) < 40
 
 
 @pytest.mark.parametrize("content, message", [

@@ -16,6 +16,7 @@ import torch
 from companion.recording_reader import read_recording
 from companion.replay import RECORDED, TRUTH, replay
 from companion.tlog import read_tlog
+from companion.topics import MEASUREMENT, TICK
 from tracker.bench import excite_batchnorm
 from tracker.checkpoint import save_checkpoint
 from tracker.factory import create_tracker
@@ -50,10 +51,10 @@ def test_recording_holds_the_flight(flight):
     rec, report = flight["recording"], flight["fly_report"]
     assert rec.complete
     assert rec.config["tracker"]["name"] == "statrack_tiny"
-    assert len(rec.of("/companion/measurement")) == report["frames"] + 1  # + the initialisation frame
+    assert len(rec.of(MEASUREMENT)) == report["frames"] + 1  # + the initialisation frame
     assert len(rec.images) == report["frames"] + 1
     assert len(rec.truth) == len(rec.images)
-    assert len(rec.of("/companion/tick")) >= 0.9 * report["setpoints_sent"]
+    assert len(rec.of(TICK)) >= 0.9 * report["setpoints_sent"]
     kinds = {m["direction"] for m in rec.mavlink}
     assert kinds == {"in", "out"}
     assert report["recording"]["images_dropped"] == 0
@@ -115,7 +116,7 @@ def test_truncated_recording_replays_up_to_its_last_complete_chunk(flight, tmp_p
     rec = read_recording(cut)
     assert rec.truncated is not None
     r = replay(rec, RECORDED, progress=False).report
-    assert 0 < r["frames"] < len(flight["recording"].of("/companion/measurement"))
+    assert 0 < r["frames"] < len(flight["recording"].of(MEASUREMENT))
     assert r["exact"] and not r["complete"]
 
 
