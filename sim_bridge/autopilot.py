@@ -1,8 +1,9 @@
 """Flight-mode logic of the embedded autopilot, with a PX4 and an ArduPilot Copter personality.
 
 Both personalities share the same behaviours (hold, takeoff, external velocity/position
-setpoints, return, land) and differ where the real autopilots differ (REFERENCE-mavlink §2, §3,
-§9): mode numbers and heartbeat, when arming is allowed, how OFFBOARD/GUIDED is entered and
+setpoints, return, land) and differ where the real autopilots differ (per the PX4 Offboard and
+ArduPilot Copter GUIDED docs, and as PX4 SIH and ArduCopter SITL were seen to behave): mode
+numbers and heartbeat, when arming is allowed, how OFFBOARD/GUIDED is entered and
 left, which SET_POSITION_TARGET_LOCAL_NED frames and masks are accepted, and the setpoint
 timeouts (PX4 COM_OF_LOSS_T = 1 s to Hold; ArduPilot GUID_TIMEOUT = 3 s to a stop).
 """

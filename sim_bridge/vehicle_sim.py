@@ -1,7 +1,8 @@
 """The embedded autopilot: a separate process that speaks MAVLink 2 on UDP or TCP the way PX4
 SITL or ArduPilot SITL does, so MAVSDK and pymavlink clients fly it unchanged.
 
-Defaults follow the real SITLs (REFERENCE-mavlink §2.2, §3.5, §9): PX4 sends to UDP
+Defaults follow the real SITLs (the PX4 and ArduPilot SITL port docs, and what PX4 main with
+SIH and ArduCopter 4.7-dev SITL were seen to do): PX4 sends to UDP
 127.0.0.1:14540 (a client listens with udpin://0.0.0.0:14540) and streams telemetry at once;
 ArduPilot serves TCP 5760 and sends only HEARTBEAT until a client asks for messages with
 MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM. Simulated time can run faster than wall

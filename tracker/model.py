@@ -2,7 +2,8 @@
 Awareness for Energy-Efficient UAV Tracking", arXiv 2603.27493).
 
 STATrack = E-SpikeFormer backbone without classifier + RPM position/type encodings + the
-spiking centre head (SPEC §7). Forward pass (SPEC §7.2):
+spiking centre head (this sum gives the paper's 12.6M / 7.4M parameters). Forward pass (as in
+SpikeFET, RGB only):
   1. compose two templates and the search crop on one RPM canvas,
   2. conv stages and downsample3 (stride 16),
   3. add position and type encodings at each crop's place,
@@ -53,7 +54,7 @@ class STATrack(nn.Module):
         return self
 
     def draw_placements(self, batch: int, device: torch.device | None = None) -> Tensor:
-        """Training: one orientation per batch (LR or TB), one side per sample (SPEC §2.2)."""
+        """Training: one orientation per batch (LR or TB), one side per sample (SpikeFET's RPM)."""
         orientation = 0
         if self.config.rpm_random_orientation:
             orientation = int(torch.randint(0, 2, (1,)).item())

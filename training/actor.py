@@ -1,6 +1,6 @@
 """The loss module ("actor", pytracking): model forward, box decode at the predicted peak, and
-L = focal + 2 GIoU + 5 L1 + 0.5 L_sim + lambda_MI * L_MI (SPEC §8). The trainer knows only
-that it returns a loss and a dict of statistics."""
+L = focal + 2 GIoU + 5 L1 + 0.5 L_sim + lambda_MI * L_MI (the STATrack paper's total loss). The
+trainer knows only that it returns a loss and a dict of statistics."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """AMIM: adaptive mutual-information maximisation between the template image and its deep
-spiking features (paper §3.4; TATrack's estimator, SPEC §3; weighting SPEC §8-9).
+spiking features (paper §3.4; TATrack's JSD estimator; the paper's adaptive weighting, with our
+own defaults for what the paper leaves open: lambda_max, the EMA momentum, a warm-up).
 
   I_JSD = E_P[-sp(-T(Z, t_Z))] - E_{PxP}[sp(T(Z', t_Z))],   Z' = the batch rolled by one
   L_MI  = -lambda_MI * I_JSD
@@ -24,7 +25,7 @@ class GlobalStatisticsNetwork(nn.Module):
 
     kind 'flat' is TATrack's: the flattened image and features concatenated into a 3-layer MLP
     (49,152 + 64C inputs at 128 px, ~33M parameters for C = 240). kind 'conv' (the default,
-    SPEC §9) first reduces the image with a small strided conv encoder, so the first Linear
+    our choice: the paper does not describe its T_theta) first reduces the image with a small strided conv encoder, so the first Linear
     no longer dominates training memory.
     """
 
@@ -69,7 +70,8 @@ class AdaptiveMIWeight:
 
     The EMA starts at the first batch's GIoU loss; Delta uses the EMA of the batches before
     the current one, then the EMA takes the current batch in. lambda stays at lambda_base for
-    the first `mi_warmup_steps` steps while the EMA settles (SPEC §9).
+    the first `mi_warmup_steps` steps while the EMA settles (our choice, as are lambda_max and the
+    EMA momentum: the paper gives neither).
     """
 
     def __init__(self, cfg: LossConfig) -> None:

@@ -1,9 +1,10 @@
 """Training configuration: frozen dataclasses, one per component, loaded strictly from YAML.
 
-Defaults are the paper's recipe (SPEC §8): batch 32, AdamW, LR 6e-5, weight decay 1e-4,
+Defaults are the STATrack paper's recipe: batch 32, AdamW, LR 6e-5, weight decay 1e-4,
 300 epochs x 60,000 pairs, LR x0.1 after epoch 240, loss weights focal 1 / GIoU 2 / L1 5 /
-similarity 0.5, adaptive MI weighting with lambda_base 0.1, beta 0.05, eta 10. The decisions
-of SPEC §9 are named fields (lambda_max, ema_momentum, mi_warmup_steps, statistics network).
+similarity 0.5, adaptive MI weighting with lambda_base 0.1, beta 0.05, eta 10. What the paper
+leaves open is a named field with our own default (lambda_max 0.2, ema_momentum 0.99,
+mi_warmup_steps 100, the statistics network's form).
 """
 
 from __future__ import annotations

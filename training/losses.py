@@ -1,4 +1,4 @@
-"""Tracking losses (OSTrack, SPEC §4.2) and the template similarity term (SpikeFET L_sim, §2.4)."""
+"""Tracking losses (OSTrack's focal, GIoU and L1) and the template similarity term (SpikeFET's L_sim)."""
 
 from __future__ import annotations
 

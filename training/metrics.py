@@ -1,4 +1,5 @@
-"""One-pass evaluation metrics as the OTB/UAV toolkits compute them (SPEC §4.5).
+"""One-pass evaluation metrics as the OTB/UAV toolkits compute them (OSTrack's pytracking
+analysis and TATrack's UAV toolkit, which STATrack's group uses).
 
 - success curve: fraction of frames with IoU > t for t in linspace(0, 1, 21); AUC = its mean
 - precision: fraction of frames with centre error <= 20 px (curve over 0..50 px)

@@ -1,4 +1,4 @@
-"""Turning sampled frames into network inputs and targets (OSTrack/STARK processing, SPEC §4.2-4.3).
+"""Turning sampled frames into network inputs and targets (OSTrack/STARK processing).
 
 jitter -> square crop (tracker.crops, the same crop the runtime uses) -> joint grayscale and
 flip -> per-set brightness and flip -> ImageNet normalisation; targets are the search box
@@ -45,7 +45,7 @@ def gaussian_radius(height: float, width: float, min_overlap: float = 0.7) -> fl
 
 
 def gaussian_heatmap(box_norm: np.ndarray, feat_size: int) -> np.ndarray:
-    """[F, F] heatmap with a 1 at round(centre * F) and sigma = (2r + 1) / 6 (SPEC §4.2)."""
+    """[F, F] heatmap with a 1 at round(centre * F) and sigma = (2r + 1) / 6 (OSTrack's CenterNet GT heatmap)."""
     x, y, w, h = box_norm
     cx = int(round((x + w / 2) * feat_size))
     cy = int(round((y + h / 2) * feat_size))

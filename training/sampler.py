@@ -1,4 +1,4 @@
-"""Template/search pair sampling (OSTrack `TrackingSampler`, causal mode; SPEC §4.3, §2.5).
+"""Template/search pair sampling (OSTrack `TrackingSampler`, causal mode; SpikeFET's variant of it).
 
 Per sample: a dataset by the mixing weights, a sequence uniformly, a visible base frame, a
 second template within `max_gap` before it (OSTrack) or after it (SpikeFET), and a search

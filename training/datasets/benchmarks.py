@@ -1,7 +1,7 @@
 """Evaluation benchmarks in their published layouts, all converted once to one box convention:
 0-based pixel (x, y, w, h), (x, y) the top-left corner. Benchmarks annotated with the MATLAB
 toolkits (OTB, UAV123, DTB70, UAVDT, VisDrone, UAVTrack112) are 1-based and are shifted by -1;
-the sot-train folder (`../shared/data/sot-train`) is already 0-based. Missing targets (NaN rows,
+the sot-train folder (the demo training configs' data) is already 0-based. Missing targets (NaN rows,
 all-zero rows) stay NaN here and are excluded from scoring, as the standard toolkits do.
 
 Layouts:

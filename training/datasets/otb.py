@@ -1,6 +1,6 @@
-"""OTB-style folders for training, as in `../shared/data/sot-train/`: `<root>/<seq>/img/*.jpg`
-and `groundtruth_rect.txt` (x,y,w,h, 0-based; commas, tabs or spaces). A row of zeros or NaN
-means the target is absent in that frame; frame i is the i-th image in sorted order. The layout
+"""OTB-style folders for training, as in the sot-train set that the demo training configs read:
+`<root>/<seq>/img/*.jpg` and `groundtruth_rect.txt` (x,y,w,h, 0-based; commas, tabs or spaces).
+A row of zeros or NaN means the target is absent in that frame; frame i is the i-th image in sorted order. The layout
 itself is read by tracker.frame_folders, which evaluation's OTB benchmarks share."""
 
 from __future__ import annotations

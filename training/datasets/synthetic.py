@@ -6,8 +6,9 @@ A "near" distractor (training only) shadows the target at one to two and a half 
 and looks like it without being identical: the free distractor rarely enters the search region,
 so without these the network sees few of the side-by-side look-alikes it fails on in flight.
 
-Self-contained until sim_bridge's renderer exists (issue 3 asks to keep it small). The
-trajectory of a sequence is computed up front (cheap); frames are rendered on demand, each
+Self-contained, and small on purpose: it predates sim_bridge's renderer (rendered.py draws
+sequences with that renderer) and does not import it. The trajectory of a sequence is
+computed up front (cheap); frames are rendered on demand, each
 from its own seed, so frame k of sequence s is the same whoever asks and in whatever order.
 """
 
