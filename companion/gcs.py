@@ -1,5 +1,6 @@
-"""Ground-station side of the MAVLink camera-tracking protocol (mavlink camera service,
-REFERENCE-mavlink §4.2): the companion is an onboard controller that
+"""Ground-station side of the MAVLink camera-tracking protocol (the MAVLink camera protocol's
+"Camera Tracking" section, messages of the common message set): the companion is an onboard
+controller that
 
 - answers CAMERA_INFORMATION requests with the tracking capability flags,
 - accepts MAV_CMD_CAMERA_TRACK_RECTANGLE / TRACK_POINT as the target to follow,

@@ -3,7 +3,8 @@ time-to-live, the target-lost ladder, operator takeover, link loss, and non-fini
 
 It never repeats an old command: when in doubt the velocity is zero, and escalation is
 explicit (hold, then return or land). A mode change made by anyone else releases control for
-good (CONVENTIONS 9, REFERENCE-mavlink §7).
+good: any change away from OFFBOARD (PX4) or GUIDED (ArduPilot) stops the setpoints and they are
+never resumed automatically.
 """
 
 from __future__ import annotations

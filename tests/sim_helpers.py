@@ -44,7 +44,8 @@ def simulator(autopilot: str, url: str, log_path: Path, *extra: str, killed_by_t
 
 
 class Client:
-    """A pymavlink client that acts on the newest state (the queue is drained, §9)."""
+    """A pymavlink client that acts on the newest state: the queue is drained, since pymavlink's
+    `recv_match` returns the oldest queued message of a type."""
 
     def __init__(self, url: str, sysid: int = 255) -> None:
         # tcp: ten one-second tries while the simulator process starts (pymavlink's default is 3)

@@ -1,6 +1,7 @@
 """`make run`'s mission as a user runs it: the shipped spiking model follows the scripted demo
 scenario (turns, stop-and-go, a look-alike beside the target, a bridge) for 120 s and keeps the
-target in view (issue 8's 95%). The look-alike passes the target twice; before the template
+target in view in at least 95% of frames (the bar the shipped demo model was made to clear).
+The look-alike passes the target twice; before the template
 guard (2026-12-14) the track went over to it in 7 of 50 replayed update phases and the vehicle
 followed it out to the geofence; with it, 1 of 50 (benchmarks/bench_template_phases.py).
 Since 2026-12-15 a box the tracker kept without finding the target never moves the ground

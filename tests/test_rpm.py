@@ -28,7 +28,8 @@ def test_compose_covers_canvas_and_split_recovers_each_crop(placement):
 
 
 def test_published_layout_table():
-    # SPEC §2.2: placement 0 puts the search in cols 0-255 and the templates at cols 256-383.
+    # SpikeFET's `batch_combine_img`: placement 0 puts the search in cols 0-255 and the templates
+    # at cols 256-383.
     assert rpm.regions(0, 128) == {"x": (0, 0, 256, 256), "z0": (0, 256, 128, 128), "z1": (128, 256, 128, 128)}
     assert rpm.regions(3, 128)["x"] == (128, 0, 256, 256)
 

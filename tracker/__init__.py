@@ -1,6 +1,7 @@
 """STATrack: the fully spiking tracker, its runtime, checkpoints and energy estimate.
 
-Knows nothing of MAVLink or training loops (DESIGN.md). Names are imported lazily so that
+Knows nothing of MAVLink or training loops: training/ and companion/ import tracker/, never the
+reverse. Names are imported lazily so that
 light users (the CLI's argument parsing, `tracker.errors`) do not pay for importing torch.
 """
 

@@ -1,7 +1,8 @@
 """E-SpikeFormer (SDT-V3 "Model_Base"), the spiking backbone of STATrack.
 
 Zhou et al., "Scaling Spike-driven Transformer with Efficient Spike Firing Approximation
-Training" (E-SpikeFormer / SDT-V3). Architecture as in SPEC §1: pre-activation blocks
+Training" (E-SpikeFormer / SDT-V3). Architecture as in its public code (BICLab's
+Spike-Driven-Transformer-V3, `Model_Base/models.py`): pre-activation blocks
 (MultiSpike -> conv -> BN, residual add after BN), conv blocks at strides 2-8, spike-driven
 linear-attention transformer blocks at stride 16, final stride 16.
 
@@ -72,8 +73,9 @@ class SpikeLinearAttention(SpikeConsumer):
 
     Q, K: [B, heads, N, C/heads]; V is expanded 4x: [B, heads, N, 4C/heads].
     Out = Q·(Kᵀ·V) · 2/sqrt(C/heads), which equals (Q·Kᵀ)·V without softmax and costs
-    O(N·d²) instead of O(N²·d) (SPEC §9). In spike mode the left operand of both products
-    is a binary spike step, so each product is a sum of selected rows (an accumulate).
+    O(N·d²) instead of O(N²·d) (our choice: SDT-V3's code takes Q·Kᵀ first). In spike mode
+    the left operand of both products is a binary spike step, so each product is a sum of
+    selected rows (an accumulate).
     """
 
     def __init__(self, dim: int, num_heads: int = 8, v_ratio: int = 4, levels: int = 4) -> None:
@@ -147,7 +149,7 @@ class SpikeMLP(nn.Module):
 class TransformerBlock(nn.Module):
     """Transformer-based SNN block: SepConv k3, spike-driven attention, MLP, each residual.
 
-    `drop_path` of the original is a no-op in its forward and is left out (SPEC §1.2).
+    `drop_path` of the original is built but never applied in its forward, so it is left out.
     """
 
     def __init__(self, dim: int, num_heads: int = 8, levels: int = 4) -> None:

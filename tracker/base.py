@@ -1,4 +1,5 @@
-"""The one tracker contract used by evaluation, the companion and the simulator (CONVENTIONS 6).
+"""The one tracker contract used by evaluation, the companion and the simulator (after
+pytracking's `BaseTracker`): `init(frame, box)`, `update(frame) -> TrackResult`.
 
 Frames are [H, W, 3] uint8 RGB numpy arrays; boxes are (x, y, w, h) in 0-based pixel
 coordinates of the frame, (x, y) the top-left corner.

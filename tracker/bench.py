@@ -183,7 +183,8 @@ def excite_batchnorm(model: nn.Module, seed: int = 1) -> nn.Module:
 
     With PyTorch's default init STATrack is almost silent (mean firing rate ~0.001), which makes
     any comparison of integer and spike mode vacuous; after this the mean rate is ~0.3, the
-    upper end of what trained spiking trackers show (SPEC §5).
+    upper end of what trained spiking trackers show (SpikeFET's published per-layer rates run
+    0.01-0.3).
     """
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():

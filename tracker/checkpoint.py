@@ -1,8 +1,9 @@
 """Checkpoints: one file with the weights, the `ModelConfig` and metadata.
 
-The file alone rebuilds the network (CONVENTIONS 5). Writes go to a temporary file that is
-renamed into place, so an interrupted save never leaves a half-written checkpoint. Loading
-uses `torch.load(weights_only=True)`: a checkpoint cannot run code.
+The file alone rebuilds the network: it holds the whole config beside the weights, and loading
+needs no code outside tracker/. Writes go to a temporary file that is renamed into place, so
+an interrupted save never leaves a half-written checkpoint. Loading uses
+`torch.load(weights_only=True)`: a checkpoint cannot run code.
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 Every variant (the paper's STATrack and STATrack-S, the small test and demo models) is the
 same code with a different `ModelConfig`; a checkpoint stores the config so that the file
-alone rebuilds the network (SPEC §7, CONVENTIONS 4 and 5).
+alone rebuilds the network (how the parts compose is in model.py). A config with unknown keys
+is refused.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import yaml
 
 from .errors import StatrackError
 
-STRIDE = 16  # final feature stride of E-SpikeFormer (SPEC §1.3)
+STRIDE = 16  # final feature stride of E-SpikeFormer (downsample4 changes channels only, at stride 1)
 
 
 class ConfigError(StatrackError, ValueError):
@@ -27,11 +28,12 @@ class ConfigError(StatrackError, ValueError):
 class ModelConfig:
     """Architecture of one STATrack variant.
 
-    embed_dims: E-SpikeFormer widths [e0, e1, e2, e3]; the stem outputs e0/2 (SPEC §1.3).
-    head_channels: the four spiking conv widths of each centre-head branch (SPEC §2.3).
+    embed_dims: E-SpikeFormer widths [e0, e1, e2, e3]; the stem outputs e0/2 (SDT-V3's stage layout).
+    head_channels: the four spiking conv widths of each centre-head branch (SpikeFET: 256, 128, 64, 32).
     spike_levels: D = T, the integer range of the SFA neuron and the number of binary spike steps.
     template_size / search_size: crop sizes in pixels; the RPM canvas needs search = 2 x template.
-    rpm_inference_placement: placement index used in eval mode (SPEC §9: 0 = templates right).
+    rpm_inference_placement: placement index used in eval mode (0 = templates right). A fixed
+        placement is our choice, so that inference is deterministic; SpikeFET draws one per frame.
     """
 
     name: str = "custom"
@@ -105,7 +107,8 @@ class ModelConfig:
             raise ConfigError(f"bad model config: {exc}") from exc
 
 
-# Named variants (SPEC §1.4, §7.1). Widths are E-SpikeFormer's; the head is SpikeFET's.
+# Named variants: STATrack on E-SpikeFormer-10M, STATrack-S on E-SpikeFormer-5.1M (12.6M and 7.4M
+# parameters in all, as the paper reports). Widths are E-SpikeFormer's; the head is SpikeFET's.
 _NAMED: dict[str, ModelConfig] = {
     "statrack": ModelConfig(name="statrack", embed_dims=(48, 96, 192, 240)),
     "statrack_s": ModelConfig(name="statrack_s", embed_dims=(32, 64, 128, 192)),

@@ -1,4 +1,7 @@
-"""Theoretical energy per frame (paper §4, SPEC §5, §8, §9), from MACs and measured firing rates.
+"""Theoretical energy per frame (paper §4; the SDT-V1/V2/V3 formula with Horowitz's 45 nm
+E_MAC = 4.6 pJ and E_AC = 0.9 pJ), from MACs and measured firing rates. Charging the stem and
+the head's final 1x1 convs as MACs, once, and the attention products in the order computed, is
+our reading where the paper does not say.
 
   E_SNN = sum over spike-fed layers of T · fr · MACs · E_AC   (accumulates on binary spikes)
         + sum over real-input layers (stem, head's final 1x1 convs) of MACs · E_MAC

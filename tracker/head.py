@@ -2,7 +2,7 @@
 
 Three branches, score (1), offset (2) and size (2), each four [MultiSpike -> Conv3x3(bias) -> BN]
 layers, e3 -> 256 -> 128 -> 64 -> 32, then a plain 1x1 conv on the BN output: with the stem,
-the only conv whose input is not a spike tensor (SPEC §2.3).
+the only conv whose input is not a spike tensor (as in SpikeFET's head).
 """
 
 from __future__ import annotations

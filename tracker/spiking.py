@@ -1,9 +1,10 @@
 """The SFA (spike-firing approximation) neuron and the layers that consume its spikes.
 
 Training uses one integer activation per neuron, S = round(clip(x, 0, T)), with a
-straight-through gradient (paper §3.2, SPEC §1.1 and §9: round half up, gradient passed
-inside [0, T] including the boundaries). The neuron emits S / T so that the next layer
-computes (1/T)·W·S, the paper's X^{l+1}.
+straight-through gradient (paper §3.2). Round half up, with the gradient passed inside [0, T]
+including the boundaries, is our choice: SDT-V3's `MultiSpike` rounds half to even
+(torch.round) and its older neuron, like SpikeFET-base's, rounds half up. The neuron emits
+S / T so that the next layer computes (1/T)·W·S, the paper's X^{l+1}.
 
 At inference the same count can be *unfolded* into T binary spike steps b_t = 1[S >= t];
 every spike-fed layer then runs on 0/1 tensors only and its T partial results are averaged:
@@ -126,7 +127,8 @@ def set_spike_mode(model: nn.Module, unfold: bool) -> None:
 class FiringRateProbe:
     """Forward hooks on every MultiSpike: mean firing rate per neuron module.
 
-    The rate is mean(count) / T per virtual step (SPEC §5, §9), i.e. the mean of the
+    The rate is mean(count) / T per virtual step (as SDT-V3's and SpikeFET's firing-rate
+    hooks compute it), i.e. the mean of the
     neuron's normalised output; a non-zero ratio would undercount multi-spikes.
     Use as a context manager; rates are averaged over every forward seen.
     """

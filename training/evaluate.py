@@ -1,5 +1,5 @@
 """One-pass evaluation (OPE): run trackers over a benchmark, one result file per sequence;
-analysis reads only those files (CONVENTIONS 7).
+metrics and plots read only those files, never the trackers.
 
 Results: <out>/results/<tracker>/<seq>.txt (one x,y,w,h line per frame, 0-based pixels, the
 format published raw results use) and <seq>.json (per-frame times, firing rate and energy for

@@ -44,7 +44,8 @@ class VehicleState:
 
 class PoseHistory:
     """Recent (time, roll, pitch, yaw, position) samples, so geometry can use the attitude at a
-    frame's capture time rather than the newest one (DESIGN "Time")."""
+    frame's capture time (interpolated) rather than the newest one: every frame and telemetry
+    sample carries a timestamp from the same clock."""
 
     def __init__(self, maxlen: int = 256) -> None:
         import collections

@@ -1,5 +1,6 @@
 """`VehicleLink` over MAVSDK (the native `mavsdk` 4.x package): PX4 Offboard and ArduPilot GUIDED
-through the Offboard plugin, with the facts of REFERENCE-mavlink §1 and §9:
+through the Offboard plugin, with these facts of MAVSDK (its Offboard plugin's source, and
+MAVSDK 4.1 against ArduCopter SITL):
 
 - MAVSDK re-sends the last setpoint at 20 Hz by itself; the companion therefore sends a fresh
   setpoint every cycle (zero when the safety governor says so), so what MAVSDK repeats is never

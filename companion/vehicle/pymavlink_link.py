@@ -1,5 +1,8 @@
 """`VehicleLink` over pymavlink: SET_POSITION_TARGET_LOCAL_NED velocity setpoints to PX4
-(OFFBOARD) or ArduPilot Copter (GUIDED), with the quirks of each (REFERENCE-mavlink §2, §3, §9).
+(OFFBOARD) or ArduPilot Copter (GUIDED), with the quirks of each, as the PX4 Offboard and
+ArduPilot "Copter Commands in Guided Mode" docs give them and as PX4 SIH and ArduCopter SITL
+showed: PX4 wants the setpoint stream before OFFBOARD; ArduPilot streams only HEARTBEAT until
+asked with MAV_CMD_SET_MESSAGE_INTERVAL, and takes GUIDED only once its EKF has a position.
 
 A receiver thread keeps the newest vehicle state (draining the queue, never acting on stale
 messages), collects command ACKs, sends the companion's own HEARTBEAT (onboard controller) at
