@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import av
 import cv2
 import numpy as np
 
@@ -25,6 +26,8 @@ def test_kept_boxes_are_drawn_grey_and_found_ones_green(tmp_path):
     rows = [FrameRow(i, i * 0.1, BOX, 0.9 if i < 3 else 0.2, None, None, BOX, found=i < 3) for i in range(6)]
     out = write_overlay_video(rec, ReplayResult({}, rows, []), tmp_path / "v.mp4", progress=False)
     assert out["frames"] == 6
+    with av.open(str(tmp_path / "v.mp4")) as container:  # H.264, which a browser plays
+        assert container.streams.video[0].codec_context.name == "h264"
     cap = cv2.VideoCapture(str(tmp_path / "v.mp4"))
     frames = []
     while (got := cap.read())[0]:
