@@ -4,10 +4,12 @@ import json
 import subprocess
 import sys
 
+import av
 import pytest
 import torch
 
 from tracker.checkpoint import save_checkpoint
+from tracker.factory import create_tracker
 from tracker.model import build_model
 
 
@@ -65,6 +67,23 @@ def test_demo_writes_report_and_video(tmp_path):
     assert set(report["trackers"]) == {"statrack_tiny", "opencv-mil"}
     assert len(report["trackers"]["statrack_tiny"]["frames"]) == 5
     assert (tmp_path / "overlay.mp4").stat().st_size > 1000
+    assert report["note"]  # random weights: the report says so
+    with av.open(str(tmp_path / "overlay.mp4")) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264" and stream.codec_context.pix_fmt == "yuv420p"
+        assert sum(1 for _ in container.decode(stream)) == 6
+
+
+def test_demo_runs_the_shipped_model_by_default(tmp_path):
+    from companion.cli import build_parser
+
+    assert build_parser().parse_args(["demo"]).model is None  # resolved to `demo` when it runs
+    proc = statrack("demo", "--frames", "3", "--baseline", "none", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    (name, entry), = report["trackers"].items()
+    assert entry["weights"] == "checkpoint" and report["note"] == ""
+    assert name == create_tracker("demo").name
 
 
 def test_bad_checkpoint_is_a_clear_error_not_a_traceback(tmp_path):

@@ -1,8 +1,12 @@
-"""`statrack demo`: run the spiking tracker (and OpenCV MIL beside it) on a generated clip.
+"""`statrack demo`: track a generated clip with the shipped model, OpenCV MIL beside it, and write
+a report and an overlay video (H.264 MP4, which a browser plays).
 
-This is what `make run` does until the follow-target mission exists. Without a checkpoint the
-network has random weights, so the point is the pipeline (crops, spiking network, decoding,
-template update, energy, timing), not accuracy: the report says so.
+A look at the tracker alone, with no simulator and no MAVLink; `make run` flies the whole
+follow-target mission (`statrack fly --sim`). The default model, `demo`, is the trained
+checkpoint this project ships (tracker/weights/statrack_demo.pt), resolved as `statrack fly
+--tracker demo` resolves it. A named model (statrack, statrack_s, ...) without --checkpoint has
+random weights: then the point is the pipeline (crops, spiking network, decoding, template
+update, energy, timing), not accuracy, and the report says so.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -23,10 +28,12 @@ log = logging.getLogger(__name__)
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="track a generated clip with STATrack and OpenCV MIL; write report and video")
-    p.add_argument("--model", default="statrack", help="named model or checkpoint (default: statrack)")
+    p.add_argument("--model",
+                   help="demo (the shipped trained model, default), a checkpoint or .onnx file, or a named model "
+                        "with random weights (statrack, statrack_s, ...)")
     p.add_argument("--checkpoint", help="checkpoint file")
     p.add_argument("--frames", type=int, default=60, help="clip length")
-    p.add_argument("--seed", type=int, default=0, help="clip and weight seed")
+    p.add_argument("--seed", type=int, default=0, help="clip seed, and weight seed of a named model")
     p.add_argument("--mode", choices=["integer", "spikes"], default="integer")
     p.add_argument("--baseline", default="opencv-mil", help="comparison tracker, or 'none'")
     p.add_argument("--out", default="runs/demo", help="output folder for report.json and overlay.mp4")
@@ -36,9 +43,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch  # here, not at import: every statrack command (sim too) imports this module
 
+    from companion.video_file import VideoError, write_mp4
     from tracker.base import iou
     from tracker.energy import EnergyMeter
+    from tracker.factory import DEMO
     from training.datasets.synthetic import make_clip
+
+    args.model = args.model or DEMO  # resolved here: tracker.factory imports torch
 
     torch.manual_seed(args.seed)
     clip = make_clip(args.seed, frames=max(args.frames, 2))
@@ -48,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     if args.baseline != "none":
         trackers.append(build_tracker(args.baseline))
     print(f"clip: seed {args.seed}, {len(clip.frames)} frames {clip.frames[0].shape[1]}x{clip.frames[0].shape[0]}")
-    trained = bool(args.checkpoint) or Path(args.model).is_file()
+    trained = bool(args.checkpoint) or args.model == DEMO or (Path(args.model).is_file()
+                                                              and Path(args.model).suffix not in {".yaml", ".yml"})
     results: dict = {}
     boxes: dict[str, list] = {}
     for tracker in trackers:
@@ -74,35 +86,37 @@ def run(args: argparse.Namespace) -> int:
         print(f"{tracker.name:14s} mean IoU {entry['mean_iou']:.3f}  success@0.5 {entry['success_at_0.5']:.2f}  "
               f"{entry['fps']:6.1f} FPS" + (f"  {entry['energy_mj']:.3f} mJ/frame (ANN {entry['ann_energy_mj']:.2f})"
                                              if meter else ""))
-    video = out / "overlay.mp4"
-    _write_overlay(video, clip, boxes)
+    video: Path | None = out / "overlay.mp4"
+    try:
+        write_mp4(video, _overlay_frames(clip, boxes), fps=20.0)
+    except VideoError as exc:
+        log.warning("no overlay video: %s", exc)
+        video = None
     report = {"clip_seed": args.seed, "frames": len(clip.frames), "mode": args.mode, "trackers": results,
-              "video": str(video), "note": "" if trained else "random weights track nothing in particular until "
-              "a trained checkpoint is given (--checkpoint)"}
+              "video": None if video is None else str(video),
+              "note": "" if trained else "random weights track nothing in particular: --model demo (the default) "
+              "is the trained model, or give a --checkpoint"}
     emit_json(report, str(out / "report.json"), False)
-    print(f"wrote {out / 'report.json'} and {video}")
+    print(f"wrote {out / 'report.json'}" + ("" if video is None else f" and {video}"))
     return 0
 
 
-COLOURS = [(0, 0, 255), (255, 128, 0), (0, 200, 255)]
+COLOURS = [(0, 0, 255), (255, 128, 0), (0, 200, 255)]  # BGR, one a tracker
+TRUTH_COLOUR = (0, 255, 0)
 
 
-def _write_overlay(path: Path, clip, boxes: dict[str, list]) -> None:
-    h, w = clip.frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 20.0, (w, h))
-    if not writer.isOpened():
-        log.warning("OpenCV cannot write %s; skipping the overlay video", path)
-        return
-    try:
-        for i, frame in enumerate(clip.frames):
-            bgr = cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)
-            x, y, bw, bh = clip.boxes[i]
-            cv2.rectangle(bgr, (int(x), int(y)), (int(x + bw), int(y + bh)), (0, 255, 0), 1)
-            for k, (name, track) in enumerate(boxes.items()):
-                if i >= 1:
-                    x, y, bw, bh = track[i - 1]
-                    cv2.rectangle(bgr, (int(x), int(y)), (int(x + bw), int(y + bh)), COLOURS[k % 3], 2)
-                    cv2.putText(bgr, name, (4, 14 + 14 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.4, COLOURS[k % 3], 1)
-            writer.write(bgr)
-    finally:
-        writer.release()
+def _overlay_frames(clip, boxes: dict[str, list]) -> Iterator[np.ndarray]:
+    """The clip as BGR frames with the true box (green, thin) and each tracker's box and name; a
+    tracker's first box is the true one it was initialised with, so frame 0 shows only the truth."""
+    from companion.overlay_video import draw_box, draw_text
+
+    names = list(boxes)
+    colours = [COLOURS[k % len(COLOURS)] for k in range(len(names))]
+    for i, frame in enumerate(clip.frames):
+        bgr = cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)
+        draw_box(bgr, clip.boxes[i], TRUTH_COLOUR, 1)
+        if i >= 1:
+            for name, colour in zip(names, colours):
+                draw_box(bgr, boxes[name][i - 1], colour, 2)
+            draw_text(bgr, names, colours)
+        yield bgr
