@@ -1,5 +1,5 @@
-# The shipped demo model (issue 8): statrack_demo (64/128 inputs, narrow widths) trained from
-# scratch on this 2-core CPU in under 2 hours, on generated sequences (synthetic textures and
+# The shipped demo model (tracker/weights/statrack_demo.pt): statrack_demo (64/128 inputs,
+# narrow widths) trained from scratch on this 2-core CPU in under 2 hours, on generated sequences (synthetic textures and
 # sim_bridge follow-me renders) plus the real sot-train sequences except eight aerial ones: the
 # four kept for validation (the same four the README's `statrack eval --dataset sot-train`
 # scores) and the harder selection split (bike1, group3_2, truck4_1, wakeboard5), on which

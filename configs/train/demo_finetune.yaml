@@ -1,5 +1,5 @@
 # Measured and NOT shipped (README, "Tried and not shipped: a second stage"): a second stage for
-# the demo model (issue 8), the demo.yaml model (5,000 steps, 91.9 min) trained on for at most 28
+# the shipped demo model, the demo.yaml model (5,000 steps, 91.9 min) trained on for at most 28
 # more minutes, so that both stages together stay inside the 2-hour CPU budget. Run 2026-12-13
 # (1,454 steps in 28 min, commit 01e80d7), rounded onto the grid with `statrack export --grid`:
 # synthetic 5000-5029 71.8 / 87.7 (shipped 72.0 / 88.8), real validation 36.8 / 53.8 (35.9 / 51.0).

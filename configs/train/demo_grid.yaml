@@ -1,4 +1,5 @@
-# Training through the int8 weight grid (issues 8 and 9), measured and NOT shipped: the demo.yaml
+# Training through the int8 weight grid (for the shipped demo model and the exact int8 path),
+# measured and NOT shipped: the demo.yaml
 # model fine-tuned with its spike-fed conv weights rounded onto the per-channel power-of-two
 # int8 grid in every step (optim.weight_grid, training/grid_qat.py), so that the exported model
 # runs bit for bit the same on the fp32 reference path and on the int8 path (tracker/int8.py).

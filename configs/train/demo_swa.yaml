@@ -3,7 +3,7 @@
 # grid it scored below v5 on the harder split (22.3 / 50.2 against 33.0 / 77.9) and on both
 # held-out seed sets, so by the rule written before the run v5 stays.
 #
-# A weight-averaging stage for the demo model (issue 8): v5 (the shipped
+# A weight-averaging stage for the demo model: v5 (the shipped
 # tracker/weights/statrack_demo.pt, which demo.yaml trained) trained on for 800 more steps at a
 # constant lr of 3e-4, keeping the mean of its weights every 25 steps from step 150 on (27
 # snapshots; stochastic weight averaging, torch.optim.swa_utils), with BatchNorm statistics

@@ -1,4 +1,6 @@
-# STATrack (E-SpikeFormer-10M) with the paper's recipe (SPEC §8). Set the dataset roots to
+# STATrack (E-SpikeFormer-10M) with the paper's recipe (GOT-10k, LaSOT, COCO and TrackingNet;
+# batch 32, AdamW, LR 6e-5, weight decay 1e-4, 300 epochs x 60,000 pairs, LR x0.1 after epoch
+# 240). Set the dataset roots to
 # where GOT-10k, LaSOT, COCO 2017 and TrackingNet live on your machine, or override them:
 #   statrack train --config configs/train/statrack.yaml data.datasets.0.root=/data/got10k ...
 # Multi-GPU: torchrun --nproc_per_node 4 -m companion.cli train --config configs/train/statrack.yaml
