@@ -2,7 +2,8 @@
 
 The canvas is built in pixel space so that one conv backbone runs on all three crops; the
 placement is randomised in training so the network cannot learn a positional bias from
-zero padding (SPEC §2.2). Placements, with u = template side (search side = 2u):
+zero padding (what SpikeFET calls "translation-invariance degradation"). Placements, with
+u = template side (search side = 2u):
 
     0: left/right canvas 2u x 3u, search left,  templates stacked on the right
     1: left/right canvas 2u x 3u, search right, templates stacked on the left
