@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from .boot_times import BOOT_TIME_S
 from .physics import Command, Multicopter
 
 # SET_POSITION_TARGET_LOCAL_NED type masks (1 = ignore).
@@ -222,7 +223,7 @@ class PX4(Personality):
 
     name = "px4"
     autopilot = mav.MAV_AUTOPILOT_PX4
-    boot_time_s = 5.0
+    boot_time_s = BOOT_TIME_S[name]
     accepted_frames = (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED)
     MANUAL, ALTCTL, POSCTL, AUTO, ACRO, OFFBOARD, STABILIZED = 1, 2, 3, 4, 5, 6, 7
     READY, TAKEOFF, LOITER, MISSION, RTL, LAND = 1, 2, 3, 4, 5, 6
@@ -323,7 +324,7 @@ class ArduCopter(Personality):
 
     name = "ardupilot"
     autopilot = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
-    boot_time_s = 40.0
+    boot_time_s = BOOT_TIME_S[name]
     accepted_frames = (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_OFFSET_NED, mav.MAV_FRAME_BODY_NED,
                        mav.MAV_FRAME_BODY_OFFSET_NED)
     MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 7: "CIRCLE",

@@ -1,42 +1,30 @@
-"""Start the embedded simulator as a real process on loopback and talk to it with pymavlink."""
+"""Start the embedded simulator as a real process on loopback, as `statrack fly --sim` does (with
+the product's own launcher), and talk to it with pymavlink."""
 
 from __future__ import annotations
 
 import contextlib
 import os
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from companion.commands.sim import free_port, start_simulator, stop_simulator  # noqa: E402, F401
 
 
 @contextlib.contextmanager
 def simulator(autopilot: str, url: str, log_path: Path, *extra: str, killed_by_test: bool = False):
     """The simulator process; on exit it is stopped with SIGTERM and must shut down cleanly
     (unless the test itself killed it)."""
-    log = open(log_path, "w")
-    proc = subprocess.Popen([sys.executable, "-m", "companion.cli", "sim", "--autopilot", autopilot, "--mavlink", url,
-                             *extra], stdout=log, stderr=subprocess.STDOUT)
+    proc = start_simulator(autopilot, [url], extra, log_path=log_path)
     try:
         yield proc
     finally:
-        proc.terminate()
-        try:
-            code = proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        code = stop_simulator(proc)
+        if code is None:
             raise AssertionError("the simulator did not stop on SIGTERM")
-        log.close()
         text = log_path.read_text()
         if not (killed_by_test and code == -9):
             assert code == 0, f"simulator exited with {code}:\n{text[-3000:]}"

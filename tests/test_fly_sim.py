@@ -6,13 +6,13 @@ otherwise, so control is judged apart from tracking.
 """
 
 import math
-import socket
 import threading
 import time
 
 import numpy as np
 import pytest
 
+from companion.commands.sim import loopback_links
 from companion.control import FollowConfig
 from companion.geometry import CameraModel
 from companion.mission import Mission, MissionConfig, TruthTracker
@@ -22,7 +22,7 @@ from companion.vehicle.pymavlink_link import PymavlinkLink
 from sim_bridge.bridge import SimCameraBridge
 from sim_bridge.camera import CameraConfig
 from sim_bridge.world import World, WorldConfig
-from tests.sim_helpers import Client, free_port, simulator
+from tests.sim_helpers import Client, simulator
 
 pytestmark = pytest.mark.slow
 HEIGHT = DISTANCE = 10.0
@@ -31,14 +31,7 @@ BOOT = {"px4": 2.0, "ardupilot": 4.0}
 
 def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, fault=None, fault_after=6.0,
         end_action="hold", world_kw=None, link_cls=PymavlinkLink):
-    kind = socket.SOCK_DGRAM if autopilot == "px4" else socket.SOCK_STREAM
-    ports = [free_port(kind) for _ in range(3)]
-    if autopilot == "px4":
-        sim_urls = [f"udpout:127.0.0.1:{p}" for p in ports]
-        urls = [f"udpin:127.0.0.1:{p}" for p in ports]
-    else:
-        sim_urls = [f"tcpin:127.0.0.1:{p}" for p in ports]
-        urls = [f"tcp:127.0.0.1:{p}" for p in ports]
+    sim_urls, urls = loopback_links(autopilot, 3)  # companion, camera bridge, ground station
     extra = ["--boot-time", str(BOOT[autopilot])]
     for url in sim_urls[1:]:
         extra += ["--mavlink", url]

@@ -6,10 +6,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import socket
 import subprocess
 import sys
-import time
 from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -81,32 +79,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, str]:
     """The simulator process with two links: one for the autopilot client, one for the camera bridge."""
-    if args.autopilot == "px4":
-        api, cam = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
-        sim_urls = [f"udpout:127.0.0.1:{api}", f"udpout:127.0.0.1:{cam}"]
-        client_urls = (f"udpin:127.0.0.1:{api}", f"udpin:127.0.0.1:{cam}")
-    else:
-        api, cam = _free_port(socket.SOCK_STREAM), _free_port(socket.SOCK_STREAM)
-        sim_urls = [f"tcpin:127.0.0.1:{api}", f"tcpin:127.0.0.1:{cam}"]
-        client_urls = (f"tcp:127.0.0.1:{api}", f"tcp:127.0.0.1:{cam}")
-    cmd = [sys.executable, "-m", "companion.cli", "--log-level", "WARNING", "sim", "--autopilot", args.autopilot,
-           "--seed", str(args.seed)]
-    for url in sim_urls:
-        cmd += ["--mavlink", url]
+    from .sim import loopback_links, start_simulator
+
+    sim_urls, client_urls = loopback_links(args.autopilot, 2)
+    extra = ["--seed", str(args.seed)]
     if args.sim_boot_time is not None:
-        cmd += ["--boot-time", str(args.sim_boot_time)]
-    proc = subprocess.Popen(cmd)
-    time.sleep(0.5 if args.autopilot == "px4" else 1.5)  # TCP servers must be listening before we connect
-    if proc.poll() is not None:
-        raise CommandError(f"the simulator exited at once with status {proc.returncode}")
+        extra += ["--boot-time", str(args.sim_boot_time)]
+    # TCP servers (ArduPilot) must be listening before we connect
+    proc = start_simulator(args.autopilot, sim_urls, extra, log_level="WARNING",
+                           settle_s=0.5 if args.autopilot == "px4" else 1.5)
     return proc, client_urls[0], client_urls[1]
 
 
@@ -218,13 +201,14 @@ def run(args: argparse.Namespace) -> int:
     recording_stats = None
     try:
         if args.sim:
+            from sim_bridge.boot_times import BOOT_TIME_S
             from sim_bridge.bridge import SimCameraBridge
             from sim_bridge.camera import CameraConfig
             from sim_bridge.world import World, WorldConfig, demo_world
 
             sim_proc, api_url, cam_url = _start_simulator(args)
             cam_cfg = CameraConfig()
-            boot = args.sim_boot_time if args.sim_boot_time is not None else (5.0 if args.autopilot == "px4" else 40.0)
+            boot = args.sim_boot_time if args.sim_boot_time is not None else BOOT_TIME_S[args.autopilot]
             # the target waits where the camera will look after takeoff, until the vehicle is up
             world_kw = dict(seed=args.seed, start_ne=(args.distance, 0.0),
                             start_delay_s=boot + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
@@ -262,11 +246,9 @@ def run(args: argparse.Namespace) -> int:
         if source is not None:
             source.close()
         if sim_proc is not None:
-            sim_proc.terminate()
-            try:
-                sim_proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                sim_proc.kill()
+            from .sim import stop_simulator
+
+            stop_simulator(sim_proc)
     report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
                   simulated=bool(args.sim), seed=args.seed, torch_threads=threads)
     outputs = {}

@@ -1,10 +1,21 @@
-"""`statrack sim`: the embedded PX4/ArduPilot simulator on its own, for a ground station or tests."""
+"""`statrack sim`: the embedded PX4/ArduPilot simulator on its own, for a ground station or tests;
+and the one way to start it as a child process, which `statrack fly --sim` and the tests use."""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import socket
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from sim_bridge.boot_times import describe as describe_boot_times
 
 from .common import CommandError
+
+log = logging.getLogger(__name__)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,7 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "(default: udpout:127.0.0.1:14540 for px4, tcpin:0.0.0.0:5760 for ardupilot)")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--boot-time", type=float, help="simulated seconds until armable (default px4 5, ardupilot 40)")
+    p.add_argument("--boot-time", type=float,
+                   help=f"simulated seconds until armable (default {describe_boot_times()})")
     p.add_argument("--wind", default="0,0,0", help="wind north,east,down in m/s")
     p.add_argument("--home", help="lat,lon,alt of home (default: the SITL's)")
     p.set_defaults(run=run)
@@ -47,3 +59,63 @@ def run(args: argparse.Namespace) -> int:
                        boot_time_s=args.boot_time, wind_ned=_floats(args.wind, 3, "--wind"),
                        home=_floats(args.home, 3, "--home") if args.home else None)
     return main(config)
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A loopback port no one holds now (UDP by default), for a link to a simulator."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loopback_links(autopilot: str, count: int) -> tuple[list[str], list[str]]:
+    """`count` MAVLink links to a simulator on loopback: (the URLs the simulator opens, the URLs
+    its clients connect to, link by link). The PX4 simulator sends UDP to its clients' ports and
+    the ArduPilot one serves TCP, as PX4 and ArduPilot SITL do."""
+    if autopilot == "px4":
+        ports = [free_port(socket.SOCK_DGRAM) for _ in range(count)]
+        return [f"udpout:127.0.0.1:{p}" for p in ports], [f"udpin:127.0.0.1:{p}" for p in ports]
+    ports = [free_port(socket.SOCK_STREAM) for _ in range(count)]
+    return [f"tcpin:127.0.0.1:{p}" for p in ports], [f"tcp:127.0.0.1:{p}" for p in ports]
+
+
+def start_simulator(autopilot: str, urls: Sequence[str], extra: Sequence[str] = (), log_path: Path | None = None,
+                    log_level: str | None = None, settle_s: float = 0.0) -> subprocess.Popen:
+    """`statrack sim` as a child process, with one --mavlink link per URL and `extra` arguments.
+
+    Its output goes to `log_path` when given (else to ours). `settle_s` waits that long before
+    returning, for servers (tcpin:) to listen before a client connects, and makes a simulator that
+    exits at once a CommandError here rather than a connection timeout later."""
+    cmd = [sys.executable, "-m", "companion.cli"]
+    if log_level:
+        cmd += ["--log-level", log_level]
+    cmd += ["sim", "--autopilot", autopilot]
+    for url in urls:
+        cmd += ["--mavlink", url]
+    cmd += list(extra)
+    if log_path is None:
+        proc = subprocess.Popen(cmd)
+    else:
+        with open(log_path, "w") as out:  # the child keeps its own descriptor
+            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+    log.debug("simulator pid %d: %s", proc.pid, " ".join(cmd))
+    if settle_s > 0:
+        try:
+            code = proc.wait(timeout=settle_s)
+        except subprocess.TimeoutExpired:
+            return proc  # still running: the normal case
+        raise CommandError(f"the simulator exited at once with status {code}")
+    return proc
+
+
+def stop_simulator(proc: subprocess.Popen, timeout_s: float = 10.0) -> int | None:
+    """End the simulator with SIGTERM, as Ctrl-C or a service manager would; its exit status, or
+    None when it did not end within `timeout_s` and had to be killed."""
+    proc.terminate()
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        log.warning("the simulator (pid %d) did not stop on SIGTERM within %.0f s: killing it", proc.pid, timeout_s)
+        proc.kill()
+        proc.wait()
+        return None
