@@ -41,7 +41,7 @@ from companion.replay import build_pipeline  # noqa: E402
 from companion.topics import INIT, MEASUREMENT, TICK  # noqa: E402
 from tracker.base import iou  # noqa: E402
 from tracker.factory import create_tracker  # noqa: E402
-from tracker.paths import LIVE_POSTPROCESS, POSTPROCESS  # noqa: E402
+from tracker.paths import DEFAULT_POSTPROCESS, POSTPROCESS  # noqa: E402
 from tracker.runtime import RuntimeConfig, runtime_for_path  # noqa: E402
 
 # SpikingTracker's per-video state: what a snapshot must restore (the network is shared)
@@ -91,8 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--end", type=float, default=85.0)
     parser.add_argument("--min-iou", default="0,0.5", help="update_min_iou settings to compare, comma-separated")
     parser.add_argument("--phases", help="comma-separated phases to replay (default: the whole cycle)")
-    parser.add_argument("--postprocess", default=LIVE_POSTPROCESS, choices=sorted(POSTPROCESS),
-                        help=f"box post-processing preset (default {LIVE_POSTPROCESS}, as statrack fly)")
+    parser.add_argument("--postprocess", default=DEFAULT_POSTPROCESS, choices=sorted(POSTPROCESS),
+                        help=f"box post-processing preset (default {DEFAULT_POSTPROCESS}, as statrack fly and eval)")
     parser.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
                         help="a FilterConfig setting to change from its default (repeatable)")
     args = parser.parse_args(argv)

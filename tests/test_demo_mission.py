@@ -39,4 +39,4 @@ def test_demo_model_keeps_the_target_in_view_for_the_whole_mission(tmp_path):
     assert r["frames_not_found"] < 0.05 * r["frames"], (keep, r)  # ~1% on the recorded seed-0 flights
     assert abs(r["distance_error_m"]["mean"]) < 3.0, (keep, r)
     assert "size damped by 0.2 x score, box held below score 0.4" in proc.stderr
-    assert "mirrored" not in proc.stderr  # one network pass a frame in the live loop (tracker.paths.LIVE_POSTPROCESS)
+    assert "mirrored" not in proc.stderr  # one network pass a frame in the live loop (tracker.paths.DEFAULT_POSTPROCESS)

@@ -10,7 +10,9 @@ searched around (`update_min_iou`): a one-frame jump to a look-alike must not be
 
 Beyond OSTrack, by default (`RuntimeConfig.size_lr`, `lost_score`): the box size is damped by
 score and a box scored below `lost_score` is not taken, because a small model's one bad frame
-otherwise becomes the next frame's search region. `update_near` lets a caller that predicts
+otherwise becomes the next frame's search region. `RuntimeConfig()` is the one default that
+`statrack fly` flies and `statrack eval` measures (tracker.paths.DEFAULT_POSTPROCESS and
+DEFAULT_PATH). `update_near` lets a caller that predicts
 the target (the companion's box filter) say where to search.
 """
 
@@ -29,7 +31,7 @@ from .base import TrackerInputError, TrackResult, clip_box, iou, validate_box, v
 from .crops import CropWindow, crop, crop_window
 from .head import decode_boxes
 from .model import STATrack
-from .paths import COMPUTE_PATHS, PATHS, POSTPROCESS
+from .paths import COMPUTE_PATHS, DEFAULT_PATH, DEFAULT_POSTPROCESS, PATHS, POSTPROCESS
 
 log = logging.getLogger(__name__)
 
@@ -67,9 +69,10 @@ class RuntimeConfig:
     # int8: the spike-fed convs as oneDNN int8 convs (tracker/int8.py), those whose BatchNorm feeds
     # only a neuron writing its uint8 counts directly (tracker/spike_thresholds.py); needs a
     # checkpoint on the int8 grid (tracker/grid.py) and is then bit for bit the reference; compiled-int8 is it
-    # through torch.compile (BatchNorm and sigmoid kept as ATen calls). auto: int8 where the
-    # model is on the grid, else reference (resolved when the tracker is built).
-    path: ComputePath = "reference"
+    # through torch.compile (BatchNorm and sigmoid kept as ATen calls). auto (the default): int8
+    # where the model is on the grid, else reference (resolved when the tracker is built), so the
+    # boxes are the reference's either way; on another backend than torch it means reference.
+    path: ComputePath = DEFAULT_PATH  # type: ignore[assignment]
     # torch, or onnxruntime on the ONNX export of the integer-mode network (tracker/onnx_backend.py)
     backend: Backend = "torch"
     # Post-processing beyond OSTrack's (which takes the network's box as is, whatever its score):
@@ -77,18 +80,19 @@ class RuntimeConfig:
     # (SiamRPN's rule), so one frame's box grown over two objects or shrunk under an occluder
     # does not become the next search region's scale. Below lost_score the target counts as not
     # found (pytracking's rule): the box stays where it was and the template is left alone.
-    # Defaults: tracker.paths.POSTPROCESS["damped"]; POSTPROCESS["ostrack"] turns both off.
-    size_lr: float | None = POSTPROCESS["damped"]["size_lr"]
-    lost_score: float = POSTPROCESS["damped"]["lost_score"]  # type: ignore[assignment]
+    # Defaults: tracker.paths.POSTPROCESS[DEFAULT_POSTPROCESS]; POSTPROCESS["ostrack"] turns both off.
+    size_lr: float | None = POSTPROCESS[DEFAULT_POSTPROCESS]["size_lr"]  # type: ignore[assignment]
+    lost_score: float = POSTPROCESS[DEFAULT_POSTPROCESS]["lost_score"]  # type: ignore[assignment]
     # flip_average runs the network a second time on the mirrored crops (training flips pairs
     # left-right half the time, so both views are in its distribution) and averages the two
     # maps, the mirror's mapped back: a two-view ensemble of one model for twice the network
-    # time. Off here, so that a RuntimeConfig is the network's maps as they are; statrack eval's
-    # default preset (tracker.paths.DEFAULT_POSTPROCESS) turns it on, statrack fly's
-    # (LIVE_POSTPROCESS) leaves it off (docs/demo-model-experiments.md).
-    flip_average: bool = False
+    # time. Off by default (one pass a frame, as the companion flies); the damped-flip preset
+    # turns it on.
+    flip_average: bool = POSTPROCESS[DEFAULT_POSTPROCESS]["flip_average"]  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
+        if self.path == "auto" and self.backend != "torch":  # onnxruntime has one network: the export's
+            object.__setattr__(self, "path", "reference")
         if self.size_lr is not None and not 0.0 < self.size_lr <= 1.0:
             raise ValueError(f"size_lr must be in (0, 1] or None, got {self.size_lr}")
         if not 0.0 <= self.lost_score < 1.0:
@@ -113,7 +117,8 @@ class RuntimeConfig:
 
 
 def fastest_exact_runtime(**overrides) -> RuntimeConfig:
-    """The companion's default: the fastest path whose boxes match the fp32 reference, `auto`.
+    """The default runtime (`RuntimeConfig(**overrides)`, path `auto`): the fastest path whose
+    boxes match the fp32 reference. Kept for callers that name the choice.
 
     On float weights every fast path drifts from the reference (demo model v2 over 300 frames:
     mean IoU 0.84-0.85), because a spike count that flips at a rounding boundary propagates
@@ -121,6 +126,16 @@ def fastest_exact_runtime(**overrides) -> RuntimeConfig:
     (`statrack bench tracker`). So auto resolves, per model, to int8 on the grid and to the
     reference otherwise; compiled-fp32 and onnxruntime stay explicit choices (`--path`)."""
     return RuntimeConfig(**{"path": "auto", **overrides})
+
+
+def runtime_from_options(path: str = DEFAULT_PATH, postprocess: str = DEFAULT_POSTPROCESS,
+                         mode: str = "integer") -> RuntimeConfig:
+    """The runtime a command builds from its --path, --postprocess and --mode words. fly, eval
+    and the rest build theirs here, so that their defaults are `RuntimeConfig()`'s and stay so.
+    Raises ValueError for an unknown word or a combination that cannot run."""
+    if postprocess not in POSTPROCESS:
+        raise ValueError(f"unknown post-processing {postprocess!r}; choose one of {', '.join(POSTPROCESS)}")
+    return runtime_for_path(path, RuntimeConfig(mode=mode, **POSTPROCESS[postprocess]))  # type: ignore[arg-type]
 
 
 def resolve_path(model: STATrack, path: str, mode: str = "integer", device: str | torch.device = "cpu") -> str:

@@ -22,27 +22,39 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
 
 from tracker.base import valid_boxes
-from tracker.paths import DEFAULT_POSTPROCESS
+from tracker.paths import DEFAULT_PATH, DEFAULT_POSTPROCESS
+from tracker.threads import threads_per_worker
 
 from .datasets.benchmarks import BenchmarkSequence
+
+if TYPE_CHECKING:
+    from tracker.runtime import RuntimeConfig
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class TrackerSpec:
-    """What a worker process needs to build a tracker (picklable)."""
+    """What a worker process needs to build a tracker (picklable). The defaults are
+    `RuntimeConfig()`'s, what `statrack fly` flies: an evaluation measures that tracker."""
 
     name: str
     checkpoint: str | None = None
     mode: str = "integer"
-    path: str = "reference"
+    path: str = DEFAULT_PATH  # auto or a word of tracker.paths.PATHS
     postprocess: str = DEFAULT_POSTPROCESS  # a key of tracker.paths.POSTPROCESS (spiking trackers only)
+
+    def runtime(self) -> "RuntimeConfig":
+        """The spiking tracker's settings (OpenCV trackers ignore them)."""
+        from tracker.runtime import runtime_from_options
+
+        return runtime_from_options(self.path, self.postprocess, self.mode)
 
     @property
     def label(self) -> str:
@@ -101,18 +113,17 @@ def track_sequence(tracker, seq: BenchmarkSequence, show_frames: bool = False) -
 
 def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: int = 0,
                  show_frames: bool = False, fingerprint: dict | None = None) -> dict:
-    """Track one sequence from its first annotated frame; write and return its record."""
+    """Track one sequence from its first annotated frame; write and return its record.
+    `threads` > 0 sets this process's torch threads first (a worker's share); 0 leaves them."""
     import torch
 
     from tracker.energy import EnergyMeter
     from tracker.factory import create_tracker
-    from tracker.paths import POSTPROCESS
-    from tracker.runtime import RuntimeConfig
+    from tracker.threads import set_torch_threads
 
     if threads:
-        torch.set_num_threads(threads)
-    tracker = create_tracker(spec.name, spec.checkpoint,
-                             RuntimeConfig(mode=spec.mode, path=spec.path, **POSTPROCESS[spec.postprocess]))
+        set_torch_threads(threads)
+    tracker = create_tracker(spec.name, spec.checkpoint, spec.runtime())
     meter = EnergyMeter(tracker.model) if hasattr(tracker, "model") else contextlib.nullcontext()
     with meter:
         start, boxes, results = track_sequence(tracker, seq, show_frames)
@@ -122,6 +133,7 @@ def run_sequence(spec: TrackerSpec, seq: BenchmarkSequence, out: Path, threads: 
               "median_ms": float(np.median(times)) if times else float("nan"),
               "fps": float(1e3 / np.median(times)) if times else float("nan"),
               "invalid_outputs": int(len(valid) - sum(valid)), "times_ms": [round(t, 3) for t in times],
+              "torch_threads": torch.get_num_threads(),
               "fingerprint": fingerprint if fingerprint is not None else spec.fingerprint()}
     if isinstance(meter, EnergyMeter):
         energy = meter.report()
@@ -158,8 +170,11 @@ def _finished(out: Path, spec: TrackerSpec, seq: BenchmarkSequence, fingerprint:
 
 
 def run_benchmark(specs: list[TrackerSpec], sequences: list[BenchmarkSequence], out: str | Path,
-                  workers: int = 1, progress: bool = True) -> None:
-    """Run every tracker on every unfinished sequence, in `workers` processes."""
+                  workers: int = 1, progress: bool = True, threads: int | None = None) -> None:
+    """Run every tracker on every unfinished sequence, in `workers` processes. `threads` is the
+    torch thread budget of them all (tracker.threads.threads_per_worker splits it among the
+    workers); None leaves this process's count as it is and gives each worker its share of the
+    cores (the CPU count, without a core left free: the caller chose the workers)."""
     out = Path(out)
     fingerprints = {spec: spec.fingerprint() for spec in specs}
     todo = [(spec, seq) for spec in specs for seq in sequences if not _finished(out, spec, seq, fingerprints[spec])]
@@ -171,12 +186,12 @@ def run_benchmark(specs: list[TrackerSpec], sequences: list[BenchmarkSequence], 
     try:
         if workers <= 1:
             for spec, seq in todo:
-                run_sequence(spec, seq, out, show_frames=progress, fingerprint=fingerprints[spec])
+                run_sequence(spec, seq, out, threads or 0, show_frames=progress, fingerprint=fingerprints[spec])
                 bar.update(1)
         else:
-            threads = max(1, (os.cpu_count() or 1) // workers)
+            share = threads_per_worker(threads if threads is not None else (os.cpu_count() or 1), workers)
             with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                futures = [pool.submit(_worker, (spec, seq, out, threads, fingerprints[spec])) for spec, seq in todo]
+                futures = [pool.submit(_worker, (spec, seq, out, share, fingerprints[spec])) for spec, seq in todo]
                 for future in as_completed(futures):
                     future.result()
                     bar.update(1)

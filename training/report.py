@@ -21,11 +21,16 @@ def _mean(values: list[float]) -> float:
     return float(np.mean(finite)) if finite else float("nan")
 
 
-def analyse(out: str | Path, benchmark: str, sequences: list[BenchmarkSequence], trackers: list[str]) -> dict:
+def analyse(out: str | Path, benchmark: str, sequences: list[BenchmarkSequence], trackers: list[str],
+            run: dict | None = None) -> dict:
     """Read every tracker's results, score them, write table.md, table.csv, sequences.md,
-    sequences.csv, report.json and plots."""
+    sequences.csv, report.json and plots. `run`: how this run ran (torch threads, workers), kept
+    in the report because the FPS figures depend on it; each sequence also keeps the thread
+    count it was timed with, since a resumed run may have used another."""
     out = Path(out)
     report: dict = {"benchmark": benchmark, "sequences": len(sequences), "trackers": {}}
+    if run is not None:
+        report["run"] = run
     overall: dict[str, AggregateScore] = {}
     by_attribute: dict[str, dict[str, AggregateScore]] = {}
     attributes = sorted({a for seq in sequences for a, on in seq.attributes.items() if on})
@@ -36,7 +41,8 @@ def analyse(out: str | Path, benchmark: str, sequences: list[BenchmarkSequence],
             score = score_sequence(boxes, seq.ground_truth)
             scores.append(score)
             per_seq[seq.name] = {**score.to_dict(), "fps": record["fps"],
-                                 **{k: record[k] for k in ("energy_mj", "mean_firing_rate") if k in record}}
+                                 **{k: record[k] for k in ("energy_mj", "mean_firing_rate", "torch_threads")
+                                    if k in record}}
             fps.append(record["fps"])
             energy.append(record.get("energy_mj"))
             rates.append(record.get("mean_firing_rate"))

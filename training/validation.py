@@ -1,5 +1,6 @@
 """Validation while training: the model tracks held-out generated sequences with the runtime's
-tracker (reference path, default post-processing) and is scored with the benchmark metrics.
+default tracker (`RuntimeConfig()`: what `statrack fly` flies and `statrack eval` measures, one
+network pass a frame on an exact path) and is scored with the benchmark metrics.
 
 Training loss says how well the network fits crops; it does not say whether the tracker tracks.
 A curve of success AUC over steps does, on a 2-hour CPU budget it tells whether a longer

@@ -80,8 +80,9 @@ def run(args: argparse.Namespace) -> int:
                   f"{layer.energy_mj:9.5f}")
         print(f"total {report.macs / 1e9:.3f} GMACs; mean firing rate {report.mean_firing_rate:.4f}")
         print(f"SNN energy {report.energy_mj:.3f} mJ/frame; dense ANN equivalent {report.ann_energy_mj:.3f} mJ/frame")
-        if POSTPROCESS[DEFAULT_POSTPROCESS].get("flip_average"):
-            print(f"(one network pass a frame, as statrack fly runs it; statrack eval's default post-processing, "
-                  f"{DEFAULT_POSTPROCESS}, runs two, the crops and their mirror images: about "
-                  f"{2 * report.energy_mj:.3f} mJ per tracked frame)")
+        flip = [name for name, preset in POSTPROCESS.items() if preset.get("flip_average")]
+        if flip:
+            one = "" if POSTPROCESS[DEFAULT_POSTPROCESS].get("flip_average") else " as statrack fly and eval run it"
+            print(f"(one network pass a frame{one}; --postprocess {', '.join(flip)} runs two, the crops and their "
+                  f"mirror images: about {2 * report.energy_mj:.3f} mJ per tracked frame)")
     return 0

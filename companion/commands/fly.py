@@ -11,10 +11,15 @@ import sys
 from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from tracker.paths import LIVE_POSTPROCESS, PATHS, POSTPROCESS
+from tracker.paths import DEFAULT_PATH, DEFAULT_POSTPROCESS, PATHS, POSTPROCESS
 
 from .common import CommandError, parse_box
+from .threads import add_threads_argument, apply_threads
+
+if TYPE_CHECKING:
+    from tracker.runtime import RuntimeConfig
 
 log = logging.getLogger(__name__)
 
@@ -38,18 +43,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="demo (the shipped trained model, default), a checkpoint or .onnx file, statrack / statrack_s "
                         "/ statrack_demo (fresh weights), opencv-mil, or truth (--sim only)")
     p.add_argument("--checkpoint", help="weights for the spiking tracker")
-    p.add_argument("--path", choices=["auto", *PATHS], default="auto",
+    p.add_argument("--path", choices=["auto", *PATHS], default=DEFAULT_PATH,
                    help="spiking tracker compute path; auto = the fastest one that stays exact to the fp32 "
                         "reference: int8 for a checkpoint on the int8 weight grid (the shipped demo model), "
                         "the reference itself for float weights")
-    p.add_argument("--postprocess", choices=list(POSTPROCESS), default=LIVE_POSTPROCESS,
-                   help="spiking tracker box post-processing: damped (default: size damped by score, box held "
-                        "when the score is low), damped-flip (damped, with the network's maps averaged with the "
-                        "mirrored crops', twice the network time: statrack eval's default) or ostrack (the "
-                        "network's box as is)")
-    p.add_argument("--threads", type=int, default=None,
-                   help="torch threads for the tracker (default: one less than the CPU count, at least 1: the "
-                        "camera, the link, the recorder and, with --sim, the simulator need a core of their own)")
+    p.add_argument("--postprocess", choices=list(POSTPROCESS), default=DEFAULT_POSTPROCESS,
+                   help=f"spiking tracker box post-processing (default {DEFAULT_POSTPROCESS}, as statrack eval "
+                        "and RuntimeConfig()): damped (size damped by score, box held when the score is low, one "
+                        "network pass a frame), damped-flip (damped, with the network's maps averaged with the "
+                        "mirrored crops', twice the network time) or ostrack (the network's box as is)")
+    add_threads_argument(p, why="the camera, the link, the recorder and, with --sim, the simulator need a core "
+                            "of their own")
     p.add_argument("--unguided", action="store_true",
                    help="the tracker searches around its own last box instead of the box filter's prediction")
     p.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
@@ -93,37 +97,24 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
     return proc, client_urls[0], client_urls[1]
 
 
-def tracker_threads(cpu_count: int | None) -> int:
-    """The tracker's default torch thread count: all cores but one. The int8 network gains ~10%
-    from a second thread on two cores, but beside the simulator, the recorder and the link a
-    second thread's OpenMP barriers wait on whichever core another process holds; on a loaded
-    two-core machine the mission's frame rate fell from 5-10 to 0.5-2 per second (2026-12-17)."""
-    return max(1, (cpu_count or 1) - 1)
+def runtime_config(args: argparse.Namespace) -> "RuntimeConfig":
+    """The spiking tracker's settings from fly's --path and --postprocess (with their defaults:
+    `RuntimeConfig()`)."""
+    from tracker.runtime import runtime_from_options
 
-
-def _set_threads(args: argparse.Namespace) -> int:
-    import os
-
-    import torch
-
-    threads = args.threads if args.threads is not None else tracker_threads(os.cpu_count())
-    if threads < 1:
-        raise CommandError(f"--threads must be at least 1, got {threads}")
-    torch.set_num_threads(threads)
-    return threads
+    return runtime_from_options(args.path, args.postprocess)
 
 
 def _tracker(args: argparse.Namespace):
     from companion.mission import TruthTracker
     from tracker.factory import create_tracker
-    from tracker.runtime import RuntimeConfig, SpikingTracker, describe_runtime, runtime_for_path
+    from tracker.runtime import SpikingTracker, describe_runtime
 
     if args.tracker == "truth":
         if not args.sim:
             raise CommandError("--tracker truth needs --sim (it uses the simulator's true box)")
         return TruthTracker()
-    runtime = runtime_for_path(args.path, RuntimeConfig(**POSTPROCESS[args.postprocess]))
-    tracker = create_tracker(args.tracker, args.checkpoint, runtime)
+    tracker = create_tracker(args.tracker, args.checkpoint, runtime_config(args))
     if isinstance(tracker, SpikingTracker):
         log.info("spiking tracker %s: %s", tracker.name, describe_runtime(tracker.config))
     return tracker
@@ -186,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
         filter_cfg = FilterConfig(guide_tracker=not args.unguided).with_overrides(args.filter)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    threads = _set_threads(args)
+    threads = apply_threads(args)
     tracker = _tracker(args)
     log.info("tracker: %s (%d torch thread%s)", getattr(tracker, "name", args.tracker), threads,
              "" if threads == 1 else "s")

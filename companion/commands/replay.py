@@ -9,6 +9,12 @@ import json
 from tracker.paths import PATHS, POSTPROCESS
 
 from .common import CommandError, emit_json
+from .threads import add_threads_argument, requested_threads
+
+# What a flight recorded before a runtime setting existed ran with: the settings a recording
+# lacks are taken from here, not from today's defaults, so that it replays as it flew. Before
+# size_lr and lost_score, OSTrack's box as is; before update_min_iou, the paper's template rule.
+LEGACY_RUNTIME = {**POSTPROCESS["ostrack"], "update_min_iou": 0.0}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", help="weights for a spiking tracker")
     p.add_argument("--path", choices=["auto", *PATHS],
                    help="compute path of a rerun spiking tracker (default: the flight's)")
+    add_threads_argument(p, why="as statrack fly: a second thread waits on any other busy process's core")
     p.add_argument("--video", help="write the overlay video here (.mp4)")
     p.add_argument("--plot", help="write the flight plot here (.png)")
     p.add_argument("--tlog", help="a MAVLink .tlog of the same flight: its telemetry goes into the plot")
@@ -33,10 +40,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _tracker(args: argparse.Namespace, recording):
+def flown_runtime(recorded: dict | None) -> dict:
+    """The RuntimeConfig fields a rerun uses: the flight's own, with LEGACY_RUNTIME for those it
+    predates. A flight without a spiking tracker recorded none: a rerun gets today's defaults."""
+    if not recorded:
+        return {}
+    return {**LEGACY_RUNTIME, **recorded}
+
+
+def _tracker(args: argparse.Namespace, recording, threads: int):
+    """RECORDED, TRUTH, or the tracker to rerun, built with `threads` torch threads."""
     from companion.replay import RECORDED, TRUTH
     from tracker.factory import create_tracker
     from tracker.runtime import RuntimeConfig, runtime_for_path
+    from tracker.threads import set_torch_threads
 
     if args.tracker in (RECORDED, TRUTH):
         if args.checkpoint:
@@ -48,14 +65,14 @@ def _tracker(args: argparse.Namespace, recording):
         spec, checkpoint = flown.get("spec"), checkpoint or flown.get("checkpoint")
         if not spec or spec == "truth":
             raise CommandError(f"the flight's tracker ({spec}) cannot be rerun; use --tracker recorded or truth")
-    # flights recorded before the post-processing settings existed ran OSTrack's
-    runtime = {**POSTPROCESS["ostrack"], **(flown.get("runtime") or {})}
+    runtime = flown_runtime(flown.get("runtime"))
     try:
         config = RuntimeConfig(**runtime)
         if args.path:
             config = runtime_for_path(args.path, config)
     except (TypeError, ValueError) as exc:
         raise CommandError(f"the flight's tracker settings {runtime} do not apply here ({exc}); choose --path") from None
+    set_torch_threads(threads)
     return create_tracker(spec, checkpoint, config)
 
 
@@ -65,13 +82,15 @@ def run(args: argparse.Namespace) -> int:
 
     if args.tlog and not args.plot:
         raise CommandError("--tlog goes into the flight plot: give --plot too")
+    threads = requested_threads(args)  # checked first; torch gets it only if a tracker is rerun
     recording = read_recording(args.recording)
     if recording.truncated:
         print(f"note: {args.recording} is incomplete; replaying up to its last complete chunk "
               f"({recording.truncated})")
-    tracker = _tracker(args, recording)
+    tracker = _tracker(args, recording, threads)
     result = replay(recording, tracker, progress=not args.no_progress)
     report = result.report
+    report["torch_threads"] = threads if report["mode"] == "rerun" else None  # no network runs otherwise
     outputs = write_outputs(recording, result, args.video, args.plot, args.tlog, progress=not args.no_progress)
     report["outputs"] = outputs
     if args.report:
