@@ -44,7 +44,8 @@ def test_energy_on_a_frame_folder_with_groundtruth(tmp_path):
 
 
 def test_bench_tracker_json_reports_both_modes():
-    proc = statrack("bench", "tracker", "--models", "statrack_tiny", "--frames", "3", "--warmup", "1", "--json")
+    proc = statrack("bench", "tracker", "--models", "statrack_tiny", "--frames", "3", "--warmup", "1",
+                    "--modes", "all", "--paths", "fast-fp32,fast-bf16,int8", "--json")
     assert proc.returncode == 0, proc.stderr
     entry = json.loads(proc.stdout)["models"]["statrack_tiny"]
     for mode in ("integer", "spikes"):
@@ -109,7 +110,9 @@ def test_help_text(args):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["bench", "tracker", "--models", "nosuch"], "unknown model, mode or path: nosuch"),
+    (["bench", "tracker", "--models", "nosuch"], "unknown model: nosuch"),
+    (["bench", "tracker", "--paths", "int8,turbo"], "unknown path: turbo"),
+    (["bench", "tracker", "--modes", "binary"], "unknown mode: binary"),
     (["bench", "tracker", "--models", "statrack_tiny", "--frames", "0"], "--frames must be >= 1"),
     (["energy", "--model", "opencv-mil"], "not a spiking model"),
     (["energy", "--model", "statrack_tiny", "--frames", "/nonexistent/folder"], "frame folder not found"),

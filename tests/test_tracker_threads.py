@@ -1,5 +1,5 @@
 """The commands that run a tracker leave a core to the rest of the machine: their torch threads
-default to the CPU count less one (tracker.threads), one rule for fly, eval and replay.
+default to the CPU count less one (tracker.threads), one rule for fly, eval, replay and bench.
 On two loaded cores, two OpenMP threads beside the simulator and the recorder cut the mission's
 frame rate tenfold, and `statrack eval` beside another busy process ran ten times slower with
 two than with one (2026-12-17)."""
@@ -18,6 +18,7 @@ COMMANDS = {
     "fly": ["fly", "--sim"],
     "eval": ["eval", "--dataset", "synthetic", "--tracker", "statrack_tiny", "--out", "unused"],
     "replay": ["replay", "/nonexistent/flight.mcap"],
+    "bench": ["bench", "tracker"],
 }
 
 
@@ -53,6 +54,13 @@ def test_zero_threads_is_one_clear_line_and_status_2(command):
     assert proc.returncode == 2, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert lines == [f"statrack {command}: error: --threads must be at least 1, got 0"]
+
+
+def test_bench_reports_the_threads_it_ran_with():
+    proc = statrack("bench", "tracker", "--models", "statrack_tiny", "--frames", "1", "--warmup", "0",
+                    "--paths", "", "--threads", "1", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["threads"] == 1
 
 
 def test_eval_reports_the_threads_it_ran_with(tmp_path):

@@ -1,7 +1,9 @@
-"""Speed of `SpikingTracker.update` in integer mode and in binary-spike mode, side by side.
+"""Speed of `SpikingTracker.update` on the reference (integer mode, optionally spike mode) and
+on the fast paths, side by side, with each fast path's boxes compared with the reference's.
 
-Both modes of one model run in the same process on the same frames, so their ratio is
-meaningful even on a noisy shared machine; figures are medians after warm-up.
+Every run of one model is in the same process on the same frames, so their ratios are
+meaningful even on a noisy shared machine; figures are medians after warm-up. What is timed by
+default, and the estimate printed before starting, are in tracker/bench_plan.py.
 """
 
 from __future__ import annotations
@@ -11,18 +13,22 @@ import os
 import platform
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import torch
 from torch import nn
+from tqdm import tqdm
 
 from .base import iou
+from .bench_plan import (DEFAULT_MODES, FAST_PATHS, MEMORY_FRAMES, MODE_SAMPLES, BenchRun, check_passes,
+                         estimate_seconds, format_duration, has_native_bf16, plan_runs, run_passes, total_passes)
 from .grid import GridError, snap_to_grid_
 from .model import STATrack, build_model
 from .paths import POSTPROCESS
-from .runtime import PATHS, RuntimeConfig, SpikingTracker, runtime_for_path
+from .runtime import RuntimeConfig, SpikingTracker, runtime_for_path
 from .spiking import FiringRateProbe
 
 log = logging.getLogger(__name__)
@@ -46,6 +52,18 @@ def moving_frames(settings: BenchSettings, count: int) -> tuple[list[np.ndarray]
     frames = [np.ascontiguousarray(base[(i % 32):(i % 32) + h, (2 * i % 64):(2 * i % 64) + w]) for i in range(count)]
     box = (w / 2 - 32.0, h / 2 - 32.0, 64.0, 64.0)
     return frames, box
+
+
+def cpu_flags() -> set[str]:
+    """The CPU's feature flags (/proc/cpuinfo), empty where they cannot be read."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
 
 
 def cpu_model() -> str:
@@ -93,13 +111,13 @@ class PeakRss:
         self.peak = max(self.peak, _rss_mib())
 
 
-MEMORY_FRAMES = 8  # frames of the separate pass that samples peak memory
-
-
 def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, warmup: int,
-                 inputs: list | None = None) -> tuple[dict[str, float], list[tuple[float, ...]]]:
+                 inputs: list | None = None, outputs: list | None = None,
+                 step: Callable[[], None] | None = None) -> tuple[dict[str, float], list[tuple[float, ...]]]:
     """Timing figures of `update` after `warmup` frames (with peak memory), and every box returned.
-    If `inputs` is a list, the network inputs of every update are appended to it.
+    If `inputs` / `outputs` are lists, the network inputs / output maps of every update are
+    appended to them (the reference's maps come from its own timed run, not from a second pass
+    over the same crops). `step` is called after every network pass (a progress bar).
 
     Peak memory is sampled in a second, untimed pass over the first frames: the sampling
     thread wakes every 2 ms and, on two cores, measured 10% slower frames when it ran during
@@ -114,10 +132,16 @@ def time_tracker(tracker: SpikingTracker, frames: list[np.ndarray], box: tuple, 
         boxes.append(result.box)
         if inputs is not None:
             inputs.append(tracker.last_inputs)
+        if outputs is not None:
+            outputs.append(tracker.last_output)
+        if step is not None:
+            step()
     with PeakRss() as rss:
         tracker.init(frames[0], box)
         for frame in frames[1:1 + MEMORY_FRAMES]:
             tracker.update(frame)
+            if step is not None:
+                step()
     arr = np.asarray(times)
     return ({"fps": float(1e3 / np.median(arr)), "median_ms": float(np.median(arr)),
              "p99_ms": float(np.percentile(arr, 99)), "frames_timed": int(arr.size),
@@ -141,7 +165,8 @@ def _crop_box(tracker: SpikingTracker, out) -> tuple[float, float, float, float]
     return cx - w / 2, cy - h / 2, w, h
 
 
-def open_loop_difference(tracker: SpikingTracker, reference: list[tuple], inputs: list[tuple]) -> dict[str, float]:
+def open_loop_difference(tracker: SpikingTracker, reference: list[tuple], inputs: list[tuple],
+                         step: Callable[[], None] | None = None) -> dict[str, float]:
     """Each path fed the reference run's own crops, so nothing feeds back: the largest score-map
     difference to the reference and the IoU of the boxes decoded from the two maps.
 
@@ -154,6 +179,8 @@ def open_loop_difference(tracker: SpikingTracker, reference: list[tuple], inputs
             out = tracker.network(z0, z1, x)
             max_diff = max(max_diff, float((out.score - ref_score).abs().max()))
             ious.append(iou(_crop_box(tracker, out), ref_box))
+            if step is not None:
+                step()
     arr = np.asarray(ious)
     return {"max_score_diff_vs_reference": max_diff, "open_loop_mean_iou_vs_reference": float(arr.mean()),
             "open_loop_min_iou_vs_reference": float(arr.min())}
@@ -161,9 +188,6 @@ def open_loop_difference(tracker: SpikingTracker, reference: list[tuple], inputs
 
 # mean IoU against the reference at or above this, and no frame below MIN_FRAME_IOU: "exact"
 EXACT_MEAN_IOU, EXACT_MIN_IOU = 0.99, 0.9
-
-
-FAST_PATHS = tuple(p for p in PATHS if p != "reference")  # timed against the reference in integer mode
 
 
 def best_path(entry: dict) -> dict:
@@ -198,96 +222,151 @@ def excite_batchnorm(model: nn.Module, seed: int = 1) -> nn.Module:
     return model
 
 
-def mode_difference(model: STATrack, seed: int, samples: int = 2) -> tuple[float, float]:
-    """(max |integer - spikes| over score, size and offset maps, mean firing rate) on random crops."""
+def mode_difference(model: STATrack, seed: int, samples: int = MODE_SAMPLES,
+                    spikes: bool = True) -> tuple[float | None, float]:
+    """(max |integer - spikes| over score, size and offset maps, mean firing rate) on random crops.
+    With `spikes` False only the firing rate, from one integer-mode pass (spike mode costs ~3x
+    and is compared only when it is timed): the difference is then None."""
     gen = torch.Generator().manual_seed(seed)
     t = model.config.template_size
     diff = 0.0
     with torch.inference_mode(), FiringRateProbe(model) as probe:
-        for _ in range(samples):
+        for _ in range(samples if spikes else 1):
             z0, z1, x = (torch.randn(1, 3, s, s, generator=gen) for s in (t, t, 2 * t))
             a = model.set_spike_mode(False)(z0, z1, x)
+            if not spikes:
+                continue
             b = model.set_spike_mode(True)(z0, z1, x)
             for name in ("score", "size", "offset"):
                 diff = max(diff, float((getattr(a, name) - getattr(b, name)).abs().max()))
     model.set_spike_mode(False)
     rates = list(probe.rates().values())
-    return diff, float(np.mean(rates))
+    return (diff if spikes else None), float(np.mean(rates))
 
 
-def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, ...] = ("integer", "spikes"),
+def reference_frame_seconds(model: STATrack, frames: list[np.ndarray], box: tuple) -> float:
+    """Seconds per `update` of the reference in integer mode: one untimed frame, then the mean of
+    two. The estimate before a benchmark scales every run from this."""
+    tracker = bench_tracker(model, "integer")
+    tracker.init(frames[0], box)
+    probe = [frames[i % len(frames)] for i in range(1, 4)]  # a one-frame benchmark has two frames
+    tracker.update(probe[0])
+    started = time.perf_counter()
+    for frame in probe[1:]:
+        tracker.update(frame)
+    return (time.perf_counter() - started) / 2
+
+
+def _load(name: str, checkpoint: str | None, seed: int) -> tuple[str, STATrack, str]:
+    """(name, model, what its weights are) of one benchmarked model."""
+    torch.manual_seed(seed)
+    if checkpoint:
+        from .checkpoint import load_checkpoint
+
+        model, _ = load_checkpoint(checkpoint)
+        return model.config.name, model, f"checkpoint {checkpoint}"
+    # on the grid, so that the int8 path has the same network as the reference to run
+    model = excite_batchnorm(build_model(name), seed + 1).eval()
+    snap_to_grid_(model, model.config.spike_levels)
+    return name, model, "random on the int8 grid, BatchNorm set to fire (excite_batchnorm)"
+
+
+def run_benchmark(models: list[str], settings: BenchSettings, modes: tuple[str, ...] = DEFAULT_MODES,
                   checkpoint: str | None = None, progress: bool = True,
                   fast_paths: tuple[str, ...] = FAST_PATHS) -> dict:
     """Per model: each inference mode on the reference path, then each fast path in integer
-    mode with its speed ratio and box IoU against the reference integer run."""
+    mode with its speed ratio and box IoU against the reference integer run.
+
+    Before timing, each model's reference is timed on two frames and the whole run estimated
+    from it (tracker/bench_plan.py); with `progress` the estimate is printed first, then a
+    progress bar over the network passes and one line per run."""
     frames, box = moving_frames(settings, settings.frames + settings.warmup + 1)
+    started = time.perf_counter()
     report: dict = {
         "cpu": cpu_model(), "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
         "torch": torch.__version__, "frames": settings.frames, "warmup": settings.warmup,
-        "frame_size": [settings.frame_width, settings.frame_height], "postprocess": "ostrack", "models": {},
+        "frame_size": [settings.frame_width, settings.frame_height], "postprocess": "ostrack",
+        "modes": list(modes), "paths": ["reference", *fast_paths], "models": {},
     }
     if checkpoint:
         models = [checkpoint]  # one checkpoint, one model; reported under its config's name
-    for name in models:
-        torch.manual_seed(settings.seed)
-        if checkpoint:
-            from .checkpoint import load_checkpoint
-
-            model, _ = load_checkpoint(checkpoint)
-            weights, name = f"checkpoint {checkpoint}", model.config.name
-        else:
-            # on the grid, so that the int8 path has the same network as the reference to run
-            model = excite_batchnorm(build_model(name), settings.seed + 1).eval()
-            snap_to_grid_(model, model.config.spike_levels)
-            weights = "random on the int8 grid, BatchNorm set to fire (excite_batchnorm)"
-        entry: dict = {"params": model.num_parameters(), "weights": weights,
-                       "input": [model.config.template_size, model.config.search_size]}
-        reference_boxes, reference_maps, inputs = None, [], []
-        for mode in modes:
-            log.info("timing %s in %s mode", name, mode)
-            tracker = bench_tracker(model, mode)
-            entry[mode], boxes = time_tracker(tracker, frames, box, settings.warmup,
-                                              inputs if mode == "integer" else None)
-            if mode == "integer":
-                reference_boxes = boxes
-                with torch.inference_mode():
-                    for z0, z1, x in inputs:
-                        out = tracker.network(z0, z1, x)
-                        reference_maps.append((out.score, _crop_box(tracker, out)))
-            if progress:
-                print(f"  {name:12s} {mode:10s} {entry[mode]['fps']:7.2f} FPS  p99 {entry[mode]['p99_ms']:8.1f} ms",
-                      flush=True)
-        if reference_boxes is not None and fast_paths:
-            entry["paths"] = {}
-            for path in fast_paths:
-                try:
-                    tracker = bench_tracker(model, "integer", path)
-                except GridError as exc:  # a float checkpoint has no int8 path: say so, time the rest
-                    entry["paths"][path] = {"skipped": str(exc)}
-                    if progress:
-                        print(f"  {name:12s} {path:10s} skipped: {exc}", flush=True)
-                    continue
-                figures, boxes = time_tracker(tracker, frames, box, settings.warmup)
-                ious = np.array([iou(a, b) for a, b in zip(boxes, reference_boxes)])
-                figures.update(speed_ratio_vs_reference=figures["fps"] / entry["integer"]["fps"],
-                               mean_iou_vs_reference=float(ious.mean()), min_iou_vs_reference=float(ious.min()),
-                               **open_loop_difference(tracker, reference_maps, inputs))
-                entry["paths"][path] = figures
-                if progress:
-                    print(f"  {name:12s} {path:10s} {figures['fps']:7.2f} FPS  p99 {figures['p99_ms']:8.1f} ms  "
-                          f"x{figures['speed_ratio_vs_reference']:.2f}  IoU vs reference "
-                          f"{figures['mean_iou_vs_reference']:.3f} (min {figures['min_iou_vs_reference']:.3f}), "
-                          f"same crops {figures['open_loop_mean_iou_vs_reference']:.3f} "
-                          f"(min {figures['open_loop_min_iou_vs_reference']:.3f}, "
-                          f"score diff {figures['max_score_diff_vs_reference']:.1e})  "
-                          f"peak RSS {figures['peak_rss_mib']:.0f} MiB",
-                          flush=True)
-        if "integer" in entry:
-            entry["best"] = best_path(entry)
-        if "integer" in entry and "spikes" in entry:
-            entry["spikes_over_integer_time"] = entry["integer"]["fps"] / entry["spikes"]["fps"]
-        diff, rate = mode_difference(model, settings.seed)
-        entry["max_abs_diff_integer_vs_spikes"] = diff
-        entry["mean_firing_rate"] = rate
-        report["models"][name] = entry
+    loaded = [_load(name, checkpoint, settings.seed) for name in models]
+    reference_s = {name: reference_frame_seconds(model, frames, box) for name, model, _ in loaded}
+    runs = plan_runs([name for name, _, _ in loaded], modes, fast_paths)
+    native_bf16 = has_native_bf16(cpu_flags())
+    estimate = estimate_seconds(runs, reference_s, settings.frames, settings.warmup, modes, native_bf16)
+    report["estimate_s"] = estimate
+    report["reference_probe_s_per_frame"] = reference_s
+    if progress:
+        timed = ", ".join(f"{n} {1e3 * t:.0f} ms" for n, t in reference_s.items())
+        print(f"estimated time: about {format_duration(estimate)} for {len(runs)} runs (an estimate: the "
+              f"reference timed a frame here, {timed}; the other runs scaled from it by typical ratios"
+              f"{'' if native_bf16 else ', bf16 emulated on this CPU'})", flush=True)
+    passes = total_passes(runs, settings.frames, settings.warmup) + len(loaded) * check_passes(modes)
+    bar = tqdm(total=passes, unit="frame", desc="bench", disable=not progress, dynamic_ncols=True)
+    say = bar.write if progress else (lambda line: None)
+    try:
+        for name, model, weights in loaded:
+            report["models"][name] = _bench_model(name, model, weights, settings, frames, box,
+                                                  [r for r in runs if r.model == name], modes, bar, say)
+    finally:
+        bar.close()
+    report["wall_s"] = time.perf_counter() - started
     return report
+
+
+def _bench_model(name: str, model: STATrack, weights: str, settings: BenchSettings, frames: list[np.ndarray],
+                 box: tuple, runs: list[BenchRun], modes: tuple[str, ...], bar: tqdm,
+                 say: Callable[[str], None]) -> dict:
+    """The report entry of one model: its runs in order, the best exact path, the mode check.
+    `bar` counts network passes; `say` prints one line per run above it."""
+    step = bar.update
+    entry: dict = {"params": model.num_parameters(), "weights": weights,
+                   "input": [model.config.template_size, model.config.search_size]}
+    reference_boxes, reference_maps, inputs = None, [], []
+    for run in runs:
+        bar.set_description(f"{name} {run.label}")
+        if run.path == "reference":
+            log.info("timing %s in %s mode", name, run.mode)
+            tracker = bench_tracker(model, run.mode)
+            outputs: list = []
+            entry[run.mode], boxes = time_tracker(tracker, frames, box, settings.warmup,
+                                                  inputs if run.mode == "integer" else None,
+                                                  outputs if run.mode == "integer" else None, step)
+            if run.mode == "integer":
+                reference_boxes = boxes
+                reference_maps = [(out.score, _crop_box(tracker, out)) for out in outputs]
+            figures = entry[run.mode]
+            say(f"  {name:12s} {run.mode:10s} {figures['fps']:7.2f} FPS  p99 {figures['p99_ms']:8.1f} ms")
+            continue
+        entry.setdefault("paths", {})
+        try:
+            tracker = bench_tracker(model, "integer", run.path)
+        except GridError as exc:  # a float checkpoint has no int8 path: say so, time the rest
+            entry["paths"][run.path] = {"skipped": str(exc)}
+            say(f"  {name:12s} {run.path:10s} skipped: {exc}")
+            bar.update(run_passes(run, settings.frames, settings.warmup))
+            continue
+        figures, boxes = time_tracker(tracker, frames, box, settings.warmup, step=step)
+        ious = np.array([iou(a, b) for a, b in zip(boxes, reference_boxes)])
+        figures.update(speed_ratio_vs_reference=figures["fps"] / entry["integer"]["fps"],
+                       mean_iou_vs_reference=float(ious.mean()), min_iou_vs_reference=float(ious.min()),
+                       **open_loop_difference(tracker, reference_maps, inputs, step))
+        entry["paths"][run.path] = figures
+        say(f"  {name:12s} {run.path:10s} {figures['fps']:7.2f} FPS  p99 {figures['p99_ms']:8.1f} ms  "
+                  f"x{figures['speed_ratio_vs_reference']:.2f}  IoU vs reference "
+                  f"{figures['mean_iou_vs_reference']:.3f} (min {figures['min_iou_vs_reference']:.3f}), "
+                  f"same crops {figures['open_loop_mean_iou_vs_reference']:.3f} "
+                  f"(min {figures['open_loop_min_iou_vs_reference']:.3f}, "
+                  f"score diff {figures['max_score_diff_vs_reference']:.1e})  "
+                  f"peak RSS {figures['peak_rss_mib']:.0f} MiB")
+    if "integer" in entry:
+        entry["best"] = best_path(entry)
+    if "integer" in entry and "spikes" in entry:
+        entry["spikes_over_integer_time"] = entry["integer"]["fps"] / entry["spikes"]["fps"]
+    bar.set_description(f"{name} mode check")
+    diff, rate = mode_difference(model, settings.seed, spikes="spikes" in modes)
+    bar.update(check_passes(modes))
+    entry["max_abs_diff_integer_vs_spikes"] = diff
+    entry["mean_firing_rate"] = rate
+    return entry

@@ -262,6 +262,7 @@ class SpikingTracker:
         self._frame_index = 0
         self._frame_shape: tuple[int, int] | None = None
         self.last_inputs: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+        self.last_output = None  # the maps of the last network() call, as it returned them
 
     def _compiled(self, model: STATrack):
         """torch.compile of `model`, compiled now on zero crops so that no frame pays for it."""
@@ -298,7 +299,8 @@ class SpikingTracker:
         """The network on crops as `update` runs it (this path's precision), with fp32 maps out.
 
         Public so that the speed benchmark can feed every path the reference's own crops and
-        compare score maps without the track feeding back."""
+        compare score maps without the track feeding back; `last_inputs` and `last_output` keep
+        the crops and maps of the last call, so that it need not run the reference twice."""
         self.last_inputs = (template1, template2, search)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self._autocast):
             out = self.model(template1, template2, search)
@@ -307,6 +309,7 @@ class SpikingTracker:
         out.score, out.size, out.offset = out.score.float(), out.size.float(), out.offset.float()
         if mirrored is not None:
             out.score, out.size, out.offset = average_with_mirror(out, mirrored)
+        self.last_output = out
         return out
 
     def decode(self, out) -> tuple[torch.Tensor, torch.Tensor]:

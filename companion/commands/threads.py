@@ -15,7 +15,7 @@ DEFAULT_RULE = "one less than the CPU count, at least 1"
 def add_threads_argument(parser: argparse.ArgumentParser, why: str = "", extra: str = "") -> None:
     """Add --threads to `parser`. `why` says why this command leaves a core free; `extra` what
     else the count means for it (e.g. how eval splits it among workers)."""
-    text = f"torch threads for the tracker (default: {DEFAULT_RULE}, {default_threads()} here"
+    text = f"torch threads for the tracker (default: {DEFAULT_RULE}, so {default_threads()} on this machine"
     text += f"; {why})" if why else ")"
     if extra:
         text += f"; {extra}"
