@@ -1,4 +1,5 @@
-"""Energy estimate: MAC counts against the spec's tables, and the paper's formula."""
+"""Energy estimate: MAC counts against the analytic per-layer counts at the 256x384 RPM canvas
+(the 10M stem's 86,704,128 is also the figure of SDTrack's energy script), and the paper's formula."""
 
 import pytest
 import torch
@@ -22,7 +23,7 @@ def _measure(name, model=None, frames=1, mode=False):
     ("statrack", 86_704_128, 7.838e9, 0.722e9, 424.7e6),
     ("statrack_s", 57_802_752, 3.745e9, 0.637e9, 339.7e6),
 ])
-def test_mac_counts_match_spec_tables(name, stem, backbone, head, head_conv1):
+def test_mac_counts_match_the_analytic_counts(name, stem, backbone, head, head_conv1):
     report = _measure(name)
     layers = {layer.name: layer for layer in report.layers}
     assert layers["backbone.downsample1_1.conv"].macs == stem

@@ -28,7 +28,8 @@ def test_hann_window_is_centred_and_zero_free():
     assert np.allclose(w[0], 0.5 * (1 - np.cos(2 * np.pi * k / 17)) * 0.5 * (1 - np.cos(2 * np.pi / 17)))
 
 
-def test_head_outputs_are_bounded_where_the_spec_bounds_them():
+def test_head_outputs_are_bounded_as_in_spikefets_head():
+    """Score and size are sigmoids clamped to [1e-4, 1 - 1e-4]; the offset is left raw."""
     torch.manual_seed(0)
     head = CenterHead(32, (16, 8, 8, 8)).eval()
     score, size, offset = head(torch.randn(2, 32, 8, 8) * 5)

@@ -8,13 +8,13 @@ from tracker.model import build_model
 
 
 @pytest.mark.parametrize("name,reported,analytic", [("statrack", 12.6e6, 12.67e6), ("statrack_s", 7.4e6, 7.45e6)])
-def test_parameter_counts_match_paper_and_spec(name, reported, analytic):
+def test_parameter_counts_match_the_paper_and_the_analytic_count(name, reported, analytic):
     params = build_model(name).num_parameters()
     assert abs(params - reported) / reported <= 0.015
     assert abs(params - analytic) / analytic <= 0.001
 
 
-def test_component_counts_match_spec_breakdown():
+def test_component_counts_match_the_analytic_breakdown():
     model = build_model("statrack")
     count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
     assert count(model.backbone.downsample1_1) == 3600
