@@ -28,6 +28,7 @@ CAP_TRACKING = mav.CAMERA_CAP_FLAGS_HAS_TRACKING_POINT | mav.CAMERA_CAP_FLAGS_HA
 class GroundStationInterface:
     def __init__(self, link, width: int, height: int, status_hz: float = 10.0) -> None:
         self.link, self.width, self.height = link, width, height
+        self._now = getattr(link, "clock", None).now if getattr(link, "clock", None) is not None else time.monotonic
         self.status_period = 1.0 / status_hz
         self._lock = threading.Lock()
         self.requested_box: tuple[float, float, float, float] | None = None
@@ -81,11 +82,11 @@ class GroundStationInterface:
     def _send_information(self) -> None:
         name = list(b"statrack".ljust(32, b"\0"))
         model = list(b"spiking follow camera".ljust(32, b"\0"))
-        self.mav.camera_information_send(int(time.monotonic() * 1000) & 0xFFFFFFFF, name, model, 0, float("nan"),
+        self.mav.camera_information_send(int(self._now() * 1000) & 0xFFFFFFFF, name, model, 0, float("nan"),
                                          float("nan"), float("nan"), self.width, self.height, 0, CAP_TRACKING, 0, b"")
 
     def stream_status(self, box: tuple[float, float, float, float] | None, coasting: bool = False) -> None:
-        now = time.monotonic()
+        now = self._now()
         if now - self._last_status < self.status_period:
             return
         self._last_status = now

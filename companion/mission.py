@@ -12,13 +12,13 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from tracker.base import SearchGuidedTracker, iou
 
+from .clock import LockstepClock, MonotonicClock
 from .control import FollowConfig
 from .filter import FilterConfig
 from .geometry import CameraModel
@@ -82,8 +82,11 @@ class Mission:
     """
 
     def __init__(self, link: VehicleLink, source: FrameSource, tracker, camera: CameraModel,
-                 cfg: MissionConfig | None = None, gcs=None, recorder=None) -> None:
+                 cfg: MissionConfig | None = None, gcs=None, recorder=None,
+                 clock: MonotonicClock | LockstepClock | None = None) -> None:
         self.link, self.source, self.tracker, self.camera = link, source, tracker, camera
+        # the one clock every phase, loop, timestamp and wait of the mission reads (the link's)
+        self.clock = clock or getattr(link, "clock", None) or MonotonicClock()
         self._guidable = isinstance(tracker, SearchGuidedTracker)  # the box filter may set its search region
         self.gcs = gcs  # GroundStationInterface: camera-tracking commands and status
         self.recorder = recorder
@@ -95,7 +98,7 @@ class Mission:
         self._truth = None
         self.stop = threading.Event()
         self.end_state = "not started"
-        self.t0 = time.monotonic()
+        self.t0 = self.clock.now()
         # measurements for the report
         self.frames = 0
         self.frames_not_found = 0  # the tracker kept its box without seeing the target
@@ -114,11 +117,11 @@ class Mission:
         return self.pipeline.governor
 
     def t(self) -> float:
-        return time.monotonic() - self.t0
+        return self.clock.now() - self.t0
 
     def event(self, kind: str, detail: str) -> None:
         with self.lock:
-            self.governor.events.append(SafetyEvent(time.monotonic(), kind, detail))
+            self.governor.events.append(SafetyEvent(self.clock.now(), kind, detail))
             self._record_new_events()
         log.info("%s: %s", kind, detail)
 
@@ -144,6 +147,10 @@ class Mission:
 
     # -- phases ------------------------------------------------------------------------------
     def run(self) -> dict:
+        with self.clock.participant():  # in lockstep, simulated time moves only while this thread waits
+            return self._run()
+
+    def _run(self) -> dict:
         try:
             self.phase = "connect"
             self.link.connect()
@@ -158,7 +165,7 @@ class Mission:
             velocity = [float(v) for v in self.link.snapshot().velocity_ned]
             with self.lock:
                 self.pipeline.activate(velocity)
-                self._record(ACTIVATE, time.monotonic(), {"velocity_ned": velocity})
+                self._record(ACTIVATE, self.clock.now(), {"velocity_ned": velocity})
             self.link.start_follow()
             self._follow(first)
         except LinkError as exc:
@@ -176,11 +183,11 @@ class Mission:
         return self.report()
 
     def _acquire(self, timeout: float) -> Frame:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        end = self.clock.now() + timeout
+        while self.clock.now() < end:
             frame = self.source.read()
             if frame is None:
-                time.sleep(0.01)
+                self.clock.sleep(0.01)
                 continue
             requested = self.gcs.take_requested_box() if self.gcs is not None else None
             origin = "ground station" if requested else "config" if self.cfg.initial_box else "simulator"
@@ -207,14 +214,13 @@ class Mission:
             self._truth = frame.truth
 
     def _follow(self, first: Frame) -> None:
-        streamer = threading.Thread(target=self._setpoint_loop, name="setpoints", daemon=True)
-        streamer.start()
-        deadline = time.monotonic() + self.cfg.seconds
+        streamer = self.clock.start_thread(self._setpoint_loop, name="setpoints")
+        deadline = self.clock.now() + self.cfg.seconds
         try:
-            while time.monotonic() < deadline and not self.stop.is_set():
+            while self.clock.now() < deadline and not self.stop.is_set():
                 frame = self.source.read()
                 if frame is None:
-                    time.sleep(0.002)
+                    self.clock.sleep(0.002)
                     continue
                 if self.gcs is not None and self._ground_station(frame):
                     break
@@ -223,7 +229,7 @@ class Mission:
             self.stop.set()
             # wait for a link command the setpoint thread may be in (a mode change takes seconds), so
             # the end action below is the last command the vehicle gets
-            streamer.join(timeout=30.0)
+            self.clock.join(streamer, timeout=30.0)
         if self.end_state == "not started":
             self._finish(self.cfg.end_action, "mission time elapsed")
 
@@ -267,11 +273,13 @@ class Mission:
         self._record_frame(frame)
         if isinstance(self.tracker, TruthTracker):
             box, score = self.tracker.update_from_truth(frame.truth)
+            self.clock.charge(frame.capture_time)
             raw_box, valid, found, hint = box, box is not None, box is not None, None
         else:
             with self.lock:
                 hint = self.pipeline.search_box(frame.capture_time) if self._guidable else None
             result = self.tracker.update(frame.image) if hint is None else self.tracker.update_near(frame.image, hint)
+            self.clock.charge(frame.capture_time)  # lockstep: the result is ready a fixed latency after capture
             raw_box, valid, found, score = result.box, bool(result.valid), bool(result.found), float(result.score)
             box = result.box if result.valid else None
             if frame.truth is not None and frame.truth.box is not None:
@@ -310,12 +318,12 @@ class Mission:
     # -- setpoints ---------------------------------------------------------------------------
     def _setpoint_loop(self) -> None:
         period = 1.0 / self.cfg.setpoint_hz
-        next_tick = time.monotonic()
+        next_tick = self.clock.now()
         last = next_tick
         while not self.stop.is_set():
-            now = time.monotonic()
-            if now < next_tick:
-                time.sleep(next_tick - now)
+            now = self.clock.now()
+            if now < next_tick - 1e-6:  # a microsecond's slack: simulated time is whole milliseconds
+                self.clock.sleep_until(next_tick)
                 continue
             next_tick += period
             if next_tick < now:  # after a stall: no catch-up burst

@@ -127,8 +127,10 @@ def _plain(value: Any) -> Any:
 class Recorder:
     """Writes one run to `path`. All methods are thread-safe and never block on the disk."""
 
-    def __init__(self, path: str | Path, run_config: dict, cfg: RecordingConfig | None = None) -> None:
+    def __init__(self, path: str | Path, run_config: dict, cfg: RecordingConfig | None = None,
+                 clock=None) -> None:
         self.path = Path(path)
+        self._now = clock.now if clock is not None else time.monotonic  # the run's clock (simulated in lockstep)
         self.cfg = cfg or RecordingConfig()
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -146,8 +148,8 @@ class Recorder:
             sid = self._writer.register_schema(message_class.DESCRIPTOR.full_name, "protobuf",
                                                build_file_descriptor_set(message_class).SerializeToString())
             self._channels[topic] = self._writer.register_channel(topic, "protobuf", sid)
-        # monotonic run time -> wall-clock log time (what Foxglove's timeline shows)
-        self._mono0, self._wall0 = time.monotonic(), time.time_ns()
+        # run time (the companion's clock) -> wall-clock log time (what Foxglove's timeline shows)
+        self._mono0, self._wall0 = self._now(), time.time_ns()
         self._queue: queue.Queue = queue.Queue()
         self._pending_images = 0
         self._last_image_t: float | None = None
@@ -202,7 +204,7 @@ class Recorder:
     def mavlink(self, direction: str, unix_time: float, data: bytes, msg_type: str) -> None:
         """Raw MAVLink bytes, `direction` in (in, out); `unix_time` in seconds (the link's clock)."""
         topic = MAVLINK_IN if direction == "in" else MAVLINK_OUT
-        self._put(("json", topic, time.monotonic(), {"unix_time": unix_time, "type": msg_type,
+        self._put(("json", topic, self._now(), {"unix_time": unix_time, "type": msg_type,
                                                       "data": base64.b64encode(bytes(data)).decode()}))
 
     def _put(self, item: tuple) -> None:
@@ -270,7 +272,7 @@ class Recorder:
         """Finish the file (summary, index). Returns what was written; safe to call twice."""
         if self._closed:
             return self.stats()
-        self.event(SUMMARY, time.monotonic(), {"summary": summary or {}, "images_dropped": self.images_dropped})
+        self.event(SUMMARY, self._now(), {"summary": summary or {}, "images_dropped": self.images_dropped})
         self._queue.put(("stop", "", 0.0, None))
         self._closed = True
         self._thread.join(timeout=60.0)

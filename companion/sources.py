@@ -11,6 +11,7 @@ skips frames instead of falling behind.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -145,18 +146,35 @@ class FolderSource:
 
 
 class SimulatedCamera:
-    """Frames rendered by sim_bridge from the vehicle's reported pose (its FrameSource boundary)."""
+    """Frames rendered by sim_bridge from the vehicle's reported pose (its FrameSource boundary).
 
-    def __init__(self, bridge: Any, fps: float = 20.0) -> None:
+    On the wall clock `read()` returns a frame when one is due at `fps`, else None. On a
+    lockstep clock the camera runs on a fixed grid of simulated time (every 1/fps s): `read()`
+    waits for the next grid instant and renders the frame captured then, as a camera driver that
+    hands over the newest frame would."""
+
+    def __init__(self, bridge: Any, fps: float = 20.0, clock: Any = None) -> None:
         self.bridge = bridge
         self.period = 1.0 / fps
+        self.clock = clock
+        self._period_ms = max(1, int(round(1000.0 / fps)))
         self._last = -float("inf")
         self._index = 0
         self.broken = False  # set by tests and fault injection: the camera delivers nothing
 
     def read(self) -> Frame | None:
-        now = time.monotonic()
-        if self.broken or now - self._last < self.period:
+        if self.clock is not None and self.clock.simulated:
+            now_ms = int(round(self.clock.now() * 1000.0))
+            due_ms = -(-now_ms // self._period_ms) * self._period_ms  # the next grid instant
+            if self._last > -math.inf and due_ms <= int(round(self._last * 1000.0)):
+                due_ms += self._period_ms
+            self.clock.sleep_until(due_ms / 1000.0)
+            now = self._last = due_ms / 1000.0  # this instant is used, with or without a frame
+        else:
+            now = time.monotonic()
+            if now - self._last < self.period:
+                return None
+        if self.broken:
             return None
         captured = self.bridge.read()
         if captured is None:

@@ -6,6 +6,11 @@ The world runs on the autopilot's boot clock (time_boot_ms), so target motion st
 with simulated time at any SITL speed-up. The bridge asks for ATTITUDE and LOCAL_POSITION_NED
 with MAV_CMD_SET_MESSAGE_INTERVAL (ArduPilot sends nothing unasked) and renders at the pose
 interpolated to the newest telemetry time.
+
+With a lockstep clock (the companion's `companion.clock.LockstepClock`, passed in as `clock`) the
+bridge's link is a lockstep endpoint too: it allows each simulated step, asks for its telemetry
+at simulated times, and the clock waits until its receiver has seen the simulator's end-of-step
+marker, so a frame rendered at simulated time t sees exactly the telemetry sent up to t.
 """
 
 from __future__ import annotations
@@ -87,7 +92,7 @@ class SimCameraBridge:
     """A FrameSource over MAVLink: `read()` returns the newest rendered frame, never a queue."""
 
     def __init__(self, url: str, world: World | None = None, camera: CameraConfig | None = None,
-                 telemetry_hz: float = 50.0, target_system: int = 1, seed: int = 0) -> None:
+                 telemetry_hz: float = 50.0, target_system: int = 1, seed: int = 0, clock=None) -> None:
         self.url = url
         self.world = world or World.build(WorldConfig(seed=seed))
         self.camera = Camera(self.world, camera, seed=seed)
@@ -97,6 +102,13 @@ class SimCameraBridge:
         # tcp: the simulator may still be starting: ten one-second tries, not pymavlink's three
         self.conn = mavutil.mavlink_connection(url, source_system=target_system, source_component=100, retries=10)
         self.gimbal_pitch_deg: float | None = None
+        self.clock = clock  # None: the wall clock
+        self._lockstep = bool(clock is not None and getattr(clock, "simulated", False))
+        self._marker_ms = -1
+        self._marker = threading.Condition()
+        self._next_stream_request_ms = 0
+        if self._lockstep:
+            clock.add_endpoint(self)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._receive, name="sim-bridge", daemon=True)
         self._last_request = -math.inf
@@ -111,7 +123,8 @@ class SimCameraBridge:
     def _receive(self) -> None:
         while not self._stop.is_set():
             now = time.monotonic()
-            if now - self._last_request > 2.0 and (not self.poses.position or not self.poses.attitude):
+            if not self._lockstep and now - self._last_request > 2.0 \
+                    and (not self.poses.position or not self.poses.attitude):
                 self._last_request = now
                 try:
                     self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_CAMERA, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
@@ -120,12 +133,19 @@ class SimCameraBridge:
                 except OSError:
                     pass
             try:
-                msg = self.conn.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED"], blocking=True, timeout=0.1)
+                msg = self.conn.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED", "SYSTEM_TIME"], blocking=True,
+                                           timeout=0.1)
             except (OSError, ValueError) as exc:
                 log.debug("bridge receive error: %s", exc)
                 time.sleep(0.1)
                 continue
             if msg is None or msg.get_srcSystem() != self.target_system:
+                continue
+            if msg.get_type() == "SYSTEM_TIME":
+                if self._lockstep and msg.get_srcComponent() == 1:
+                    with self._marker:  # end of a lockstep step: its telemetry is in the buffer
+                        self._marker_ms = max(self._marker_ms, int(msg.time_boot_ms))
+                        self._marker.notify_all()
                 continue
             t = msg.time_boot_ms / 1000.0
             if msg.get_type() == "ATTITUDE":
@@ -133,13 +153,37 @@ class SimCameraBridge:
             else:
                 self.poses.add_position(t, np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz]))
 
+    # -- lockstep endpoint ---------------------------------------------------------------------
+    def lockstep_request(self, t_ms: int) -> None:
+        if t_ms >= self._next_stream_request_ms and (not self.poses.position or not self.poses.attitude):
+            self._next_stream_request_ms = t_ms + 2000  # ask again every 2 s of simulated time until answered
+            self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_CAMERA, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+                                         0, 0, 0)
+            self._request_streams()
+        self.conn.mav.system_time_send(0, t_ms)
+
+    def lockstep_wait(self, t_ms: int, wall_timeout_s: float) -> int:
+        """Until the receiver has seen the simulator's marker for t_ms: the step's poses are in the buffer."""
+        # an unanswered request is sent again: a UDP client's first datagrams go nowhere until
+        # it has heard from the simulator, and the simulator takes the largest allowance it has seen
+        end = time.monotonic() + wall_timeout_s
+        with self._marker:
+            while not self._marker.wait_for(lambda: self._marker_ms >= t_ms, 0.2):
+                if time.monotonic() > end:
+                    raise BridgeError(f"no lockstep answer from the simulator on {self.url} for t={t_ms} ms "
+                                f"within {wall_timeout_s:.0f} s")
+                self.conn.mav.system_time_send(0, t_ms)
+            return self._marker_ms
+
     def wait_ready(self, timeout: float = 30.0) -> Pose:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        now = self.clock.now if self.clock is not None else time.monotonic
+        sleep = self.clock.sleep if self.clock is not None else time.sleep
+        end = now() + timeout
+        while now() < end:
             pose = self.poses.latest()
             if pose is not None:
                 return pose
-            time.sleep(0.05)
+            sleep(0.05)
         raise BridgeError(f"no ATTITUDE and LOCAL_POSITION_NED from system {self.target_system} on {self.url} "
                           f"within {timeout:.0f} s")
 
@@ -150,7 +194,8 @@ class SimCameraBridge:
             return None
         pose.gimbal_pitch_deg = self.gimbal_pitch_deg
         frame: RenderedFrame = self.camera.render(pose)
-        return CapturedFrame(frame.image, time.monotonic(), pose.time_s, frame.truth, pose)
+        captured_at = self.clock.now() if self.clock is not None else time.monotonic()
+        return CapturedFrame(frame.image, captured_at, pose.time_s, frame.truth, pose)
 
     def close(self) -> None:
         self._stop.set()

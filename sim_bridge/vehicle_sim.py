@@ -7,6 +7,15 @@ SIH and ArduCopter 4.7-dev SITL were seen to do): PX4 sends to UDP
 ArduPilot serves TCP 5760 and sends only HEARTBEAT until a client asks for messages with
 MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM. Simulated time can run faster than wall
 time (`speed`); every rate and timeout is in simulated time, as in SITL.
+
+In lockstep (`lockstep=True`) simulated time does not follow the wall clock at all: it advances
+one physics step at a time, and only as far as every lockstep client has allowed. A client takes
+part by sending SYSTEM_TIME with `time_boot_ms` = the time it allows; the simulator steps to
+the smallest time allowed by its lockstep links and answers each of them, when its time has
+reached that link's allowance, with its own SYSTEM_TIME (`time_boot_ms` = simulated time), the
+marker after which a client has everything the step sent. Until the first allowance arrives the
+simulator sits at time 0 and sends a HEARTBEAT twice a wall second, so that UDP clients can learn
+its address. Other links (a ground station) are served as usual, at simulated rates.
 """
 
 from __future__ import annotations
@@ -14,6 +23,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import select
 import signal
 import time
 from dataclasses import dataclass, field
@@ -71,6 +81,7 @@ class SimConfig:
     wind_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sysid: int = 1
     compid: int = 1
+    lockstep: bool = False
 
     def resolved_urls(self) -> list[str]:
         return self.urls or list(DEFAULT_URLS[self.autopilot])
@@ -88,6 +99,8 @@ class Link:
         self.intervals: dict[int, float] = {mid: 1.0 / hz for mid, hz in streams_hz.items()}
         self.next_due: dict[int, float] = {}
         self.bad_packets = 0
+        self.lockstep_allowed_ms: int | None = None  # set once the client takes part in lockstep
+        self.lockstep_answered_ms = -1
 
     def set_rate(self, msg_id: int, interval_s: float | None) -> None:
         if interval_s is None:
@@ -105,7 +118,8 @@ class VehicleSimulator:
         self.vehicle = Multicopter(limits, wind)
         self.autopilot = make_personality(config.autopilot, self.vehicle, config.boot_time_s)
         self.home = config.resolved_home()
-        self.now = 0.0  # simulated seconds since boot
+        self.now = 0.0  # simulated seconds since boot (steps x dt, so that it never drifts)
+        self.steps = 0
         self.rng = np.random.default_rng(config.seed)
         self.params: dict[str, float] = self._default_params()
         default_streams = PX4_DEFAULT_STREAMS_HZ if config.autopilot == "px4" else {}
@@ -154,18 +168,27 @@ class VehicleSimulator:
 
     @property
     def time_boot_ms(self) -> int:
-        return int(self.now * 1000) & 0xFFFFFFFF
+        return int(round(self.now * 1000)) & 0xFFFFFFFF
 
     # -- main loop ---------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> None:
         self.running = True
         dt = 1.0 / self.cfg.physics_hz
         wall_start = time.monotonic()
-        log.info("%s simulator up on %s (speed x%g, armable after %.0f s simulated)", self.cfg.autopilot,
-                 ", ".join(link.url for link in self.links), self.cfg.speed, self.autopilot.boot_time_s)
+        pace = "lockstep" if self.cfg.lockstep else f"speed x{self.cfg.speed:g}"
+        log.info("%s simulator up on %s (%s, armable after %.0f s simulated)", self.cfg.autopilot,
+                 ", ".join(link.url for link in self.links), pace, self.autopilot.boot_time_s)
         try:
             while self.running and (duration_s is None or self.now < duration_s):
                 self.poll()
+                if self.cfg.lockstep:
+                    if not self._lockstep_may_step():
+                        self._lockstep_idle()
+                        continue
+                    self.step(dt)
+                    self.stream()
+                    self._lockstep_answer()
+                    continue
                 self.step(dt)
                 self.stream()
                 delay = wall_start + self.now / self.cfg.speed - time.monotonic()
@@ -179,6 +202,54 @@ class VehicleSimulator:
                     pass
             log.info("simulator stopped at t=%.1f s", self.now)
 
+    # -- lockstep ----------------------------------------------------------------------------
+    @property
+    def now_ms(self) -> int:
+        return int(round(self.now * 1000.0))
+
+    def _lockstep_links(self) -> list[Link]:
+        return [link for link in self.links if link.lockstep_allowed_ms is not None]
+
+    def _lockstep_may_step(self) -> bool:
+        links = self._lockstep_links()
+        return bool(links) and self.now_ms < min(link.lockstep_allowed_ms for link in links)
+
+    def _lockstep_answer(self) -> None:
+        """Close the step for each lockstep link whose allowance the simulated time has reached."""
+        for link in self._lockstep_links():
+            if self.now_ms >= link.lockstep_allowed_ms and link.lockstep_answered_ms < link.lockstep_allowed_ms:
+                link.lockstep_answered_ms = link.lockstep_allowed_ms
+                self._safe_send(link, self._send_lockstep_marker)
+
+    def _lockstep_idle(self) -> None:
+        """Nothing may move: answer what can be answered, and wait for a client's next message."""
+        self._lockstep_answer()
+        if not self._lockstep_links() and time.monotonic() - getattr(self, "_discovery_sent", -math.inf) > 0.5:
+            self._discovery_sent = time.monotonic()  # UDP clients learn our address from this
+            for link in self.links:
+                self._safe_send(link, self._send_heartbeat)
+        if time.monotonic() - getattr(self, "_idle_logged", -math.inf) > 2.0:
+            self._idle_logged = time.monotonic()
+            log.debug("lockstep: waiting at t=%d ms; allowed %s, answered %s", self.now_ms,
+                      [link.lockstep_allowed_ms for link in self.links],
+                      [link.lockstep_answered_ms for link in self.links])
+        fds = [fd for fd in (getattr(link.conn, "fd", None) for link in self.links) if isinstance(fd, int) and fd >= 0]
+        if fds:
+            try:
+                select.select(fds, [], [], 0.05)
+            except (OSError, ValueError):
+                time.sleep(0.001)
+        else:
+            time.sleep(0.001)
+
+    def _send_lockstep_marker(self, link: Link) -> None:
+        link.conn.mav.system_time_send(self._unix_usec(), self.time_boot_ms)
+
+    def _unix_usec(self) -> int:
+        if self.cfg.lockstep:  # deterministic: a fixed epoch plus simulated time
+            return 1_767_225_600_000_000 + int(round(self.now * 1e6))
+        return int(time.time() * 1e6)
+
     def stop(self, *_: Any) -> None:
         self.running = False
 
@@ -188,7 +259,8 @@ class VehicleSimulator:
         command = ap.command(self.now)
         self.vehicle.step(dt, command, ap.armed)
         ap.after_step(self.now)
-        self.now += dt
+        self.steps += 1
+        self.now = self.steps * dt
         while self._events_seen < len(ap.events):
             log.info("t=%.1f %s", self.now, ap.events[self._events_seen])
             self._events_seen += 1
@@ -238,7 +310,7 @@ class VehicleSimulator:
         """Forward what is not for the autopilot alone to the other links, as PX4 (MAV_x_FORWARD)
         and ArduPilot route between their MAVLink ports: a ground station then reaches the
         companion (camera tracking commands) and sees its heartbeat and tracking status."""
-        if len(self.links) < 2:
+        if len(self.links) < 2 or (self.cfg.lockstep and msg.get_type() == "SYSTEM_TIME"):
             return
         ts = getattr(msg, "target_system", None)
         tc = getattr(msg, "target_component", None)
@@ -279,6 +351,13 @@ class VehicleSimulator:
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             if self._for_us(msg):
                 self._param(link, msg, kind)
+        elif kind == "SYSTEM_TIME" and self.cfg.lockstep:
+            allowed = int(msg.time_boot_ms)
+            if link.lockstep_allowed_ms is None or allowed > link.lockstep_allowed_ms:
+                link.lockstep_allowed_ms = allowed
+            if self.now_ms >= allowed:  # already there (a client joining late): answer at once
+                link.lockstep_answered_ms = max(link.lockstep_answered_ms, allowed)
+                self._safe_send(link, self._send_lockstep_marker)
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
                 link.conn.mav.timesync_send(int(self.now * 1e9), msg.ts1)
@@ -407,7 +486,9 @@ class VehicleSimulator:
         return remaining, 14.8 + 2.0 * remaining / 100.0
 
     def _send_system_time(self, link: Link) -> None:
-        link.conn.mav.system_time_send(int(time.time() * 1e6), self.time_boot_ms)
+        if link.lockstep_allowed_ms is not None:
+            return  # on a lockstep link SYSTEM_TIME is the step's marker, sent by _lockstep_answer
+        link.conn.mav.system_time_send(self._unix_usec(), self.time_boot_ms)
 
     def _send_gps(self, link: Link) -> None:
         lat, lon, alt = self.global_position()

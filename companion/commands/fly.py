@@ -8,6 +8,7 @@ import json
 import logging
 import subprocess
 import sys
+import time
 from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -22,6 +23,11 @@ if TYPE_CHECKING:
     from tracker.runtime import RuntimeConfig
 
 log = logging.getLogger(__name__)
+
+# The tracking latency charged per frame in lockstep: about what each costs in the companion on a
+# 2-core CPU (the spiking model: the int8 path's frame time, crops and map-back included).
+LOCKSTEP_LATENCY_MS = {"truth": 5.0, "opencv-mil": 30.0, "spiking": 40.0}
+LOCKSTEP_STEP_MS = 10  # the simulator's physics step: one lockstep step each
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -69,6 +75,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--height", type=float, default=15.0, help="follow height above home (m)")
     p.add_argument("--distance", type=float, default=15.0, help="stand-off distance (m)")
     p.add_argument("--sim-boot-time", type=float, help="simulated seconds until armable (default: the autopilot's)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="with --sim: simulated time in lockstep with the simulator, advanced in 10 ms steps "
+                        "only when the companion has finished with each one; the same seed gives the same "
+                        "flight on any machine, as fast as the tracker allows (default: real time)")
+    p.add_argument("--sim-latency-ms", type=float,
+                   help="with --lockstep: the simulated time each frame's tracking costs, so the closed loop "
+                        "still sees a delay (default: " + ", ".join(f"{k} {v:g}" for k, v in
+                                                                     LOCKSTEP_LATENCY_MS.items()) + " ms)")
     p.add_argument("--report", default="runs/fly/report.json", help="JSON report path")
     rec = p.add_argument_group("recording (every run records one MCAP file; see README: Recorded flights)")
     rec.add_argument("--record", help="MCAP recording path (default: runs/fly/<UTC time>.mcap)")
@@ -89,12 +103,36 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
 
     sim_urls, client_urls = loopback_links(args.autopilot, 2)
     extra = ["--seed", str(args.seed)]
+    if args.lockstep:
+        extra += ["--lockstep"]
     if args.sim_boot_time is not None:
         extra += ["--boot-time", str(args.sim_boot_time)]
     # TCP servers (ArduPilot) must be listening before we connect
     proc = start_simulator(args.autopilot, sim_urls, extra, log_level="WARNING",
                            settle_s=0.5 if args.autopilot == "px4" else 1.5)
     return proc, client_urls[0], client_urls[1]
+
+
+def lockstep_latency_ms(args: argparse.Namespace) -> float:
+    """--sim-latency-ms, or the default for the tracker in use."""
+    if args.sim_latency_ms is not None:
+        if not (args.sim_latency_ms >= 0 and args.sim_latency_ms < 10_000):
+            raise CommandError(f"--sim-latency-ms must be between 0 and 10000, got {args.sim_latency_ms:g}")
+        return float(args.sim_latency_ms)
+    return LOCKSTEP_LATENCY_MS.get(args.tracker, LOCKSTEP_LATENCY_MS["spiking"])
+
+
+def make_clock(args: argparse.Namespace):
+    """The mission's one clock: the wall clock, or simulated time with --lockstep."""
+    from companion.clock import LockstepClock, MonotonicClock
+
+    if not args.lockstep:
+        if args.sim_latency_ms is not None:
+            raise CommandError("--sim-latency-ms needs --lockstep")
+        return MonotonicClock()
+    if not args.sim:
+        raise CommandError("--lockstep needs --sim (the embedded simulator, which keeps time with the companion)")
+    return LockstepClock(step_ms=LOCKSTEP_STEP_MS, latency_s=lockstep_latency_ms(args) / 1000.0)
 
 
 def runtime_config(args: argparse.Namespace) -> "RuntimeConfig":
@@ -152,6 +190,8 @@ def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg, threa
                     "runtime": asdict(runtime) if is_dataclass(runtime) else None,
                     "torch_threads": threads},
         "autopilot": args.autopilot, "link": args.link, "simulated": bool(args.sim), "seed": args.seed,
+        "lockstep": bool(args.lockstep),
+        "sim_latency_ms": lockstep_latency_ms(args) if args.lockstep else None,
         "world": asdict(world_cfg) if world_cfg is not None else None,
     }
 
@@ -177,6 +217,7 @@ def run(args: argparse.Namespace) -> int:
         filter_cfg = FilterConfig(guide_tracker=not args.unguided).with_overrides(args.filter)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
+    clock = make_clock(args)
     threads = apply_threads(args)
     tracker = _tracker(args)
     log.info("tracker: %s (%d torch thread%s)", getattr(tracker, "name", args.tracker), threads,
@@ -205,7 +246,8 @@ def run(args: argparse.Namespace) -> int:
                             start_delay_s=boot + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
             world_cfg = demo_world(**world_kw) if args.scenario == "demo" else WorldConfig(**world_kw)
             world = World.build(world_cfg)
-            source = SimulatedCamera(SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed))
+            source = SimulatedCamera(SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed, clock=clock),
+                                     clock=clock)
             camera = CameraModel(cam_cfg.width, cam_cfg.height, cam_cfg.hfov_deg, cam_cfg.mount_pitch_deg, cam_cfg.gimbal)
         else:
             if not args.source or not args.box:
@@ -213,9 +255,10 @@ def run(args: argparse.Namespace) -> int:
             api_url = args.connect
             source = FolderSource(args.source) if Path(args.source).is_dir() else VideoSource(args.source)
             camera = CameraModel()
-        link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot)
+        link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot, clock=clock)
         if record_path is not None:
-            recorder = Recorder(record_path, _run_config(args, cfg, camera, tracker, world_cfg, threads), record_cfg)
+            recorder = Recorder(record_path, _run_config(args, cfg, camera, tracker, world_cfg, threads), record_cfg,
+                                clock=clock)
             log.info("recording to %s", record_path)
         if isinstance(link, PymavlinkLink) and (recorder is not None or args.tlog):
             tap = MavlinkTap(args.tlog, recorder)
@@ -225,8 +268,10 @@ def run(args: argparse.Namespace) -> int:
             from companion.gcs import GroundStationInterface
 
             gcs = GroundStationInterface(link, camera.width, camera.height)
-        mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder)
+        mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder, clock=clock)
+        wall_start = time.monotonic()
         report = mission.run()
+        wall_s = time.monotonic() - wall_start
     finally:
         if link is not None:
             link.close()
@@ -241,7 +286,9 @@ def run(args: argparse.Namespace) -> int:
 
             stop_simulator(sim_proc)
     report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
-                  simulated=bool(args.sim), seed=args.seed, torch_threads=threads)
+                  simulated=bool(args.sim), seed=args.seed, torch_threads=threads, lockstep=bool(args.lockstep),
+                  sim_latency_ms=lockstep_latency_ms(args) if args.lockstep else None,
+                  wall_time_s=round(wall_s, 3), mission_time_s=round(mission.t(), 3))
     outputs = {}
     if recording_stats is not None:
         report["recording"] = recording_stats

@@ -28,6 +28,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="pymavlink URL, repeatable: udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT "
                         "(default: udpout:127.0.0.1:14540 for px4, tcpin:0.0.0.0:5760 for ardupilot)")
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance simulated time only as far as the lockstep clients allow (SYSTEM_TIME "
+                        "both ways on their links; statrack fly --lockstep is such a client): "
+                        "reproducible from a seed and as fast as the client; --speed does not apply")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--boot-time", type=float,
                    help=f"simulated seconds until armable (default {describe_boot_times()})")
@@ -56,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(f"unsupported MAVLink URL {url!r}; use udpout:HOST:PORT, udpin:HOST:PORT or "
                                "tcpin:HOST:PORT")
     config = SimConfig(autopilot=args.autopilot, urls=args.mavlink or [], speed=args.speed, seed=args.seed,
+                       lockstep=args.lockstep,
                        boot_time_s=args.boot_time, wind_ned=_floats(args.wind, 3, "--wind"),
                        home=_floats(args.home, 3, "--home") if args.home else None)
     return main(config)

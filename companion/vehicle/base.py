@@ -14,6 +14,8 @@ import numpy as np
 
 from tracker.errors import StatrackError
 
+from ..clock import LockstepClock, MonotonicClock
+
 
 class LinkError(StatrackError, RuntimeError):
     """The autopilot refused, did not answer, or the connection failed."""
@@ -86,20 +88,21 @@ def state_at(state: VehicleState, history: PoseHistory, t: float) -> VehicleStat
 
 
 def wait_for_altitude(link: "VehicleLink", altitude_m: float, timeout: float) -> None:
-    """Block until the vehicle is within 0.5 m of `altitude_m` above home, or raise LinkError."""
-    import time
-
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
+    """Block until the vehicle is within 0.5 m of `altitude_m` above home, or raise LinkError.
+    Waits on the link's clock (simulated time in lockstep)."""
+    clock = link.clock
+    end = clock.now() + timeout
+    while clock.now() < end:
         if -link.snapshot().position_ned[2] >= altitude_m - 0.5:
             return
-        time.sleep(0.1)
+        clock.sleep(0.1)
     raise LinkError(f"did not reach {altitude_m:.1f} m within {timeout:.0f} s")
 
 
 class VehicleLink(Protocol):
     name: str
     autopilot: str
+    clock: "MonotonicClock | LockstepClock"  # the companion's one clock, which the link waits on
 
     def connect(self, timeout: float = 30.0) -> VehicleState: ...
 

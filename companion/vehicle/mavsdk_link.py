@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from ..clock import LockstepClock, MonotonicClock
 from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude
 
 log = logging.getLogger(__name__)
@@ -39,7 +40,8 @@ def mavsdk_url(url: str) -> str:
 class MavsdkLink:
     name = "mavsdk"
 
-    def __init__(self, url: str, autopilot: str, poll_hz: float = 50.0) -> None:
+    def __init__(self, url: str, autopilot: str, poll_hz: float = 50.0,
+                 clock: MonotonicClock | LockstepClock | None = None) -> None:
         try:
             from mavsdk import ComponentType, Configuration, Mavsdk
         except ImportError as exc:  # the package is a declared dependency; say so if it is broken
@@ -59,6 +61,10 @@ class MavsdkLink:
         self._thread: threading.Thread | None = None
         self._last_attitude_stamp = None
         self.sent_setpoints = 0
+        # MAVSDK's own threads run on the wall clock and cannot take part in lockstep: with a
+        # lockstep clock the link waits in simulated time, but its telemetry arrives when
+        # mavsdk_server passes it on, so a lockstep flight over MAVSDK is close, not bit-identical
+        self.clock = clock or MonotonicClock()
 
     def connect(self, timeout: float = 30.0) -> VehicleState:
         from mavsdk.plugins.action import Action
@@ -79,11 +85,11 @@ class MavsdkLink:
             self._request_ardupilot_status(system)
         self._thread = threading.Thread(target=self._poll, name="mavsdk-telemetry", daemon=True)
         self._thread.start()
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        end = self.clock.now() + timeout
+        while self.clock.now() < end:
             if self.snapshot().last_heartbeat is not None:
                 return self.snapshot()
-            time.sleep(0.05)
+            self.clock.sleep(0.05)
         raise LinkError("MAVSDK connected but no attitude telemetry arrived")
 
     def _request_ardupilot_status(self, system) -> None:
@@ -119,7 +125,7 @@ class MavsdkLink:
                 log.debug("MAVSDK telemetry poll failed: %s", exc)
                 time.sleep(self.poll_period)
                 continue
-            now = time.monotonic()
+            now = self.clock.now()
             with self._lock:
                 st = self.state
                 st.position_ned = np.array([pv.position.north_m, pv.position.east_m, pv.position.down_m])
@@ -154,23 +160,23 @@ class MavsdkLink:
             raise LinkError(f"{what} failed: {exc}") from None
 
     def wait_ready(self, timeout: float = 120.0) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        end = self.clock.now() + timeout
+        while self.clock.now() < end:
             if self.snapshot().prearm_ok:
                 return
-            time.sleep(0.2)
+            self.clock.sleep(0.2)
         raise LinkError(f"autopilot not ready to arm within {timeout:.0f} s")
 
     def _retry(self, what: str, fn, timeout: float) -> None:
-        end = time.monotonic() + timeout
+        end = self.clock.now() + timeout
         error: LinkError | None = None
-        while time.monotonic() < end:
+        while self.clock.now() < end:
             try:
                 self._call(what, fn)
                 return
             except LinkError as exc:  # ArduPilot refuses GUIDED until its EKF has a position
                 error = exc
-                time.sleep(0.5)
+                self.clock.sleep(0.5)
         raise error or LinkError(f"{what} timed out")
 
     def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0) -> None:
@@ -182,11 +188,11 @@ class MavsdkLink:
     def start_follow(self) -> None:
         self.send_velocity(0.0, 0.0, 0.0, 0.0)  # MAVSDK needs a setpoint before start()
         self._call("offboard start", self.offboard.start)
-        end = time.monotonic() + 5.0
-        while time.monotonic() < end:
+        end = self.clock.now() + 5.0
+        while self.clock.now() < end:
             if self.follow_mode_active():
                 return
-            time.sleep(0.05)
+            self.clock.sleep(0.05)
         raise LinkError("offboard started but the flight mode never showed it")
 
     def follow_mode_active(self, state: VehicleState | None = None) -> bool:

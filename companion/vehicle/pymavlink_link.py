@@ -6,7 +6,11 @@ asked with MAV_CMD_SET_MESSAGE_INTERVAL, and takes GUIDED only once its EKF has 
 
 A receiver thread keeps the newest vehicle state (draining the queue, never acting on stale
 messages), collects command ACKs, sends the companion's own HEARTBEAT (onboard controller) at
-1 Hz, and answers the camera-tracking protocol through a handler the mission installs.
+1 Hz, and answers the camera-tracking protocol through a handler the mission installs. With a
+lockstep clock the link is also a lockstep endpoint: it allows each simulated step after what
+the companion sent before it (so a setpoint always lands in the step it was sent in), and the
+clock waits until the receiver has handled everything up to the simulator's end-of-step marker;
+messages are stamped with the step's time.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
+from ..clock import LockstepClock, LockstepError, MonotonicClock  # noqa: E402
 from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -42,7 +47,8 @@ class PymavlinkLink:
     name = "pymavlink"
 
     def __init__(self, url: str, autopilot: str, source_system: int = 1, source_component: int = 191,
-                 target_system: int = 1, telemetry_hz: float = 20.0) -> None:
+                 target_system: int = 1, telemetry_hz: float = 20.0,
+                 clock: MonotonicClock | LockstepClock | None = None) -> None:
         if autopilot not in ("px4", "ardupilot"):
             raise LinkError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
         self.url, self.autopilot = url, autopilot
@@ -64,6 +70,13 @@ class PymavlinkLink:
         self.on_message: Callable[[object], None] | None = None  # e.g. camera-tracking commands
         self.tap = None  # companion.tlog.MavlinkTap: every message in and out, for .tlog and recording
         self.sent_setpoints = 0
+        self.clock = clock or MonotonicClock()
+        self._next_heartbeat = -math.inf
+        self._step_ms: int | None = None  # lockstep: the step being run, whose time stamps its messages
+        self._marker_ms = -1  # lockstep: the simulator's newest end-of-step marker
+        self._marker = threading.Condition()
+        if self.clock.simulated:
+            self.clock.add_endpoint(self)
         self._thread = threading.Thread(target=self._receive, name="mavlink-rx", daemon=True)
         self._thread.start()
 
@@ -74,17 +87,19 @@ class PymavlinkLink:
         self.conn.mav.set_send_callback(tap.sent)
 
     # -- receiving ---------------------------------------------------------------------------
+    def _send_heartbeat_if_due(self, now: float) -> None:
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0
+            try:
+                self.conn.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                             mav.MAV_STATE_ACTIVE)
+            except OSError:
+                pass
+
     def _receive(self) -> None:
-        next_heartbeat = 0.0
         while not self._stop.is_set():
-            now = time.monotonic()
-            if now >= next_heartbeat:
-                next_heartbeat = now + 1.0
-                try:
-                    self.conn.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                 mav.MAV_STATE_ACTIVE)
-                except OSError:
-                    pass
+            if not self.clock.simulated:  # in lockstep the heartbeat goes with each step's request
+                self._send_heartbeat_if_due(self.clock.now())
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.05)
             except (OSError, ValueError) as exc:
@@ -101,6 +116,30 @@ class PymavlinkLink:
             except Exception as exc:  # a malformed message must not kill the link thread
                 log.warning("ignored %s: %s", msg.get_type(), exc)
 
+    # -- lockstep (companion.clock.LockstepEndpoint) -----------------------------------------------
+    def lockstep_request(self, t_ms: int) -> None:
+        self._step_ms = t_ms
+        self._send_heartbeat_if_due(self.clock.now())
+        self.conn.mav.system_time_send(0, t_ms)
+
+    def lockstep_wait(self, t_ms: int, wall_timeout_s: float) -> int:
+        """Until the receiver has handled everything the simulator sent up to its marker for t_ms."""
+        # an unanswered request is sent again: a UDP client's first datagrams go nowhere until
+        # it has heard from the simulator, and the simulator takes the largest allowance it has seen
+        end = time.monotonic() + wall_timeout_s
+        with self._marker:
+            while not self._marker.wait_for(lambda: self._marker_ms >= t_ms, 0.2):
+                if time.monotonic() > end:
+                    raise LockstepError(f"no lockstep answer from the simulator on {self.url} for t={t_ms} ms "
+                                f"within {wall_timeout_s:.0f} s")
+                self.conn.mav.system_time_send(0, t_ms)
+            return self._marker_ms
+
+    def _stamp(self) -> float:
+        if self.clock.simulated and self._step_ms is not None:
+            return self._step_ms / 1000.0
+        return self.clock.now()
+
     def _handle(self, msg) -> None:
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT") and self.on_message is not None \
@@ -109,11 +148,16 @@ class PymavlinkLink:
             return
         if msg.get_srcSystem() != self.target[0]:
             return
+        if kind == "SYSTEM_TIME" and self.clock.simulated and msg.get_srcComponent() == self.target[1]:
+            with self._marker:  # the end of a lockstep step: everything before it has been handled
+                self._marker_ms = max(self._marker_ms, int(msg.time_boot_ms))
+                self._marker.notify_all()
+            return
         if kind == "COMMAND_ACK" and getattr(msg, "target_component", self.source_component) in (0, self.source_component):
             self._acks.put(msg)
         if msg.get_srcComponent() != self.target[1]:
             return
-        now = time.monotonic()
+        now = self._stamp()
         with self._lock:
             st = self.state
             if kind == "HEARTBEAT" and msg.autopilot != mav.MAV_AUTOPILOT_INVALID:
@@ -162,15 +206,27 @@ class PymavlinkLink:
             while not self._acks.empty():
                 self._acks.get_nowait()
             self.conn.mav.command_long_send(*self.target, command, attempt, *p)
-            end = time.monotonic() + timeout / tries
-            while time.monotonic() < end:
-                try:
-                    ack = self._acks.get(timeout=0.05)
-                except queue.Empty:
-                    continue
-                if ack.command == command:
+            end = self.clock.now() + timeout / tries
+            while self.clock.now() < end:
+                ack = self._next_ack()
+                if ack is not None and ack.command == command:
                     return int(ack.result)
         raise LinkError(f"no COMMAND_ACK for command {command} after {tries} tries")
+
+    def _next_ack(self):
+        """The next COMMAND_ACK, waiting a little on the clock for one."""
+        if self.clock.simulated:
+            # the simulator answers a command before its next step, so the answer is here after one
+            # step: waiting that step first makes the command take the same simulated time every run
+            self.clock.sleep(0.01)
+            try:
+                return self._acks.get_nowait()
+            except queue.Empty:
+                return None
+        try:
+            return self._acks.get(timeout=0.05)
+        except queue.Empty:
+            return None
 
     def request_streams(self) -> None:
         """Ask for the telemetry we use (ArduPilot sends none unasked; PX4 accepts the rates)."""
@@ -183,11 +239,11 @@ class PymavlinkLink:
                 log.warning("no answer to SET_MESSAGE_INTERVAL for message %d", msg_id)
 
     def connect(self, timeout: float = 30.0) -> VehicleState:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        end = self.clock.now() + timeout
+        while self.clock.now() < end:
             if self.snapshot().last_heartbeat is not None:
                 break
-            time.sleep(0.05)
+            self.clock.sleep(0.05)
         else:
             raise LinkError(f"no autopilot heartbeat on {self.url} within {timeout:.0f} s")
         self.request_streams()
@@ -195,15 +251,15 @@ class PymavlinkLink:
 
     def wait_ready(self, timeout: float = 120.0) -> None:
         """Until the autopilot would accept arming for a position-controlled flight."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        end = self.clock.now() + timeout
+        while self.clock.now() < end:
             st = self.snapshot()
             if st.prearm_ok and st.position_time is not None:
                 if self.autopilot == "px4":
                     return
                 if self._set_ap_mode(AP_GUIDED) == mav.MAV_RESULT_ACCEPTED:  # GUIDED needs a position
                     return
-            time.sleep(0.5)
+            self.clock.sleep(0.5)
         raise LinkError(f"autopilot not ready to arm within {timeout:.0f} s")
 
     def _set_ap_mode(self, mode: int) -> int:
@@ -234,7 +290,7 @@ class PymavlinkLink:
         if self.autopilot == "px4":
             for _ in range(10):
                 self.send_velocity(0.0, 0.0, 0.0, 0.0)
-                time.sleep(0.05)
+                self.clock.sleep(0.05)
             result = self._set_px4_mode(PX4_OFFBOARD)
         else:
             result = self._set_ap_mode(AP_GUIDED)
@@ -242,13 +298,13 @@ class PymavlinkLink:
             raise LinkError(f"the autopilot refused the follow mode (MAV_RESULT {result})")
         # hold still (and keep PX4's offboard stream alive) until the heartbeat confirms the mode,
         # so that the first look at the mode is not mistaken for an operator takeover
-        end = time.monotonic() + 5.0
-        while time.monotonic() < end:
+        end = self.clock.now() + 5.0
+        while self.clock.now() < end:
             if self.follow_mode_active():
                 return
             if self.autopilot == "px4":
                 self.send_velocity(0.0, 0.0, 0.0, 0.0)
-            time.sleep(0.05)
+            self.clock.sleep(0.05)
         raise LinkError("the autopilot accepted the follow mode but its heartbeat never showed it")
 
     def follow_mode_active(self, state: VehicleState | None = None) -> bool:
