@@ -83,7 +83,8 @@ class MonotonicClock:
 
 
 class LockstepClock:
-    """Simulated time in integer milliseconds, advanced `step_ms` at a time with the simulator.
+    """Simulated time in integer milliseconds, advanced with the simulator from one wake-up of a
+    participant to the next (the simulator's physics steps `step_ms` at a time meanwhile).
 
     `latency_s` is what `charge` costs a piece of work (the tracker on one frame): the thread
     doing it waits until its start plus that latency before its result takes effect, whatever
@@ -92,12 +93,16 @@ class LockstepClock:
 
     simulated = True
 
-    def __init__(self, step_ms: int = 10, latency_s: float = 0.0, wall_timeout_s: float = 20.0) -> None:
+    def __init__(self, step_ms: int = 10, latency_s: float = 0.0, wall_timeout_s: float = 20.0,
+                 max_advance_ms: int = 1000) -> None:
         if step_ms < 1:
             raise ValueError("step_ms must be at least 1")
         if not (latency_s >= 0 and math.isfinite(latency_s)):
             raise ValueError(f"latency must be a finite number >= 0, got {latency_s!r}")
         self.step_ms = int(step_ms)
+        # one exchange with the simulator runs up to the next wake-up (its physics steps 10 ms at a
+        # time meanwhile), at most this far
+        self.max_advance_ms = max(int(max_advance_ms), self.step_ms)
         self.latency_s = float(latency_s)
         self.wall_timeout_s = wall_timeout_s
         self.endpoints: list[LockstepEndpoint] = []
@@ -229,7 +234,7 @@ class LockstepClock:
                 self._cv.notify_all()
                 return
             try:
-                self._advance(min(min(self._wake.values()), self._now_ms + self.step_ms))
+                self._advance(min(min(self._wake.values()), self._now_ms + self.max_advance_ms))
             except Exception as exc:  # the simulator died or a link broke: every participant learns it
                 log.error("lockstep: %s", exc)
                 self._failure = exc

@@ -10,7 +10,7 @@ messages), collects command ACKs, sends the companion's own HEARTBEAT (onboard c
 lockstep clock the link is also a lockstep endpoint: it allows each simulated step after what
 the companion sent before it (so a setpoint always lands in the step it was sent in), and the
 clock waits until the receiver has handled everything up to the simulator's end-of-step marker;
-messages are stamped with the step's time.
+messages are stamped with their own time_boot_ms, or else with the step's end.
 """
 
 from __future__ import annotations
@@ -135,9 +135,12 @@ class PymavlinkLink:
                 self.conn.mav.system_time_send(0, t_ms)
             return self._marker_ms
 
-    def _stamp(self) -> float:
+    def _stamp(self, msg) -> float:
+        """When a message was sent: in lockstep the simulator's boot time is the companion's clock,
+        so a message that carries time_boot_ms is stamped with it, any other with its step's end."""
         if self.clock.simulated and self._step_ms is not None:
-            return self._step_ms / 1000.0
+            boot_ms = getattr(msg, "time_boot_ms", None)
+            return boot_ms / 1000.0 if boot_ms is not None else self._step_ms / 1000.0
         return self.clock.now()
 
     def _handle(self, msg) -> None:
@@ -157,7 +160,7 @@ class PymavlinkLink:
             self._acks.put(msg)
         if msg.get_srcComponent() != self.target[1]:
             return
-        now = self._stamp()
+        now = self._stamp(msg)
         with self._lock:
             st = self.state
             if kind == "HEARTBEAT" and msg.autopilot != mav.MAV_AUTOPILOT_INVALID:

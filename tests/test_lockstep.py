@@ -1,0 +1,198 @@
+"""Lockstep: simulated time that moves only with the companion, so a flight is reproducible from
+its seed on any machine. The clock on its own; the simulator's side of the lockstep protocol,
+driven by a plain pymavlink client that is not the companion; and whole `statrack fly --lockstep`
+flights, run twice and compared field by field and setpoint by setpoint."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from companion.clock import LockstepClock, LockstepError, MonotonicClock
+from companion.commands.sim import loopback_links
+from companion.recording_reader import read_recording
+from companion.topics import MEASUREMENT, TICK
+from tests.sim_helpers import Client, simulator
+
+WALL_FIELDS = {"wall_time_s", "recording"}  # what measures the machine, not the flight
+
+
+def test_participants_take_turns_in_simulated_time():
+    """Two threads interleave by simulated time alone, however long each takes on the wall clock."""
+    rng = np.random.default_rng(7)
+
+    def run_once() -> list[tuple[str, float]]:
+        clock = LockstepClock(step_ms=10)
+        log: list[tuple[str, float]] = []
+
+        def ticker() -> None:
+            for _ in range(5):
+                log.append(("tick", clock.now()))
+                time.sleep(float(rng.uniform(0, 0.01)))  # wall time spent must not matter
+                clock.sleep(0.05)
+
+        with clock.participant():
+            thread = clock.start_thread(ticker, "ticker")
+            for _ in range(3):
+                log.append(("main", clock.now()))
+                time.sleep(float(rng.uniform(0, 0.01)))
+                clock.sleep(0.08)
+            clock.join(thread, timeout=10.0)
+        assert not thread.is_alive()
+        return log
+
+    expected = [("main", 0.0), ("tick", 0.0), ("tick", 0.05), ("main", 0.08), ("tick", 0.1), ("tick", 0.15),
+                ("main", 0.16), ("tick", 0.2)]
+    assert run_once() == expected
+    assert run_once() == expected
+
+
+def test_charged_work_takes_the_configured_latency():
+    clock = LockstepClock(step_ms=10, latency_s=0.04)
+    with clock.participant():
+        clock.sleep(0.013)  # rounded up to whole milliseconds
+        start = clock.now()
+        assert start == pytest.approx(0.013)
+        time.sleep(0.05)  # the work itself, on the wall clock
+        clock.charge(start)
+        assert clock.now() == pytest.approx(0.053)
+
+
+def test_a_thread_outside_lockstep_neither_blocks_nor_moves_time():
+    clock = LockstepClock(step_ms=10)
+    done = threading.Event()
+
+    def outsider() -> None:
+        clock.sleep(5.0)  # not a participant: returns at once
+        done.set()
+
+    threading.Thread(target=outsider, daemon=True).start()
+    assert done.wait(2.0)
+    assert clock.now() == 0.0
+
+
+def test_the_wall_clock_charges_nothing():
+    clock = MonotonicClock()
+    start = clock.now()
+    clock.charge(start - 10.0)
+    assert clock.now() - start < 1.0
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError):
+        LockstepClock(step_ms=0)
+    with pytest.raises(ValueError):
+        LockstepClock(latency_s=float("nan"))
+
+
+def _step(client: Client, t_ms: int, deadline_s: float = 10.0) -> int:
+    """Allow the simulator to t_ms and wait for its end-of-step marker (resending, as UDP needs)."""
+    client.conn.mav.system_time_send(0, t_ms)
+    end = time.monotonic() + deadline_s
+    while time.monotonic() < end:
+        msg = client.conn.recv_match(type=["SYSTEM_TIME", "HEARTBEAT", "ATTITUDE"], blocking=True, timeout=0.2)
+        if msg is None:
+            client.conn.mav.system_time_send(0, t_ms)
+            continue
+        if msg.get_type() == "HEARTBEAT":
+            client.autopilot_heartbeat = msg
+        elif msg.get_type() == "ATTITUDE":
+            assert msg.time_boot_ms <= t_ms, "telemetry from beyond the allowed step"
+        elif msg.time_boot_ms >= t_ms:
+            return int(msg.time_boot_ms)
+    raise AssertionError(f"no lockstep marker for {t_ms} ms")
+
+
+def test_the_simulator_keeps_still_until_allowed_and_boots_in_simulated_time(tmp_path):
+    """A plain pymavlink client drives the PX4 personality in lockstep: no step happens unasked,
+    every marker is the time allowed, and the 5 s boot takes 5 s of simulated time however fast
+    the client steps."""
+    sim_urls, urls = loopback_links("px4", 1)
+    with simulator("px4", sim_urls[0], tmp_path / "sim.log", "--lockstep"):
+        client = Client(urls[0])
+        hb = client.wait_heartbeat()
+        assert hb.system_status == 1  # MAV_STATE_BOOT (STANDBY, 3, would be armable)
+        time.sleep(0.5)  # wall time passes, simulated time must not
+        assert _step(client, 10) == 10
+        wall = time.monotonic()
+        for t in range(20, 4010, 10):
+            assert _step(client, t) == t
+        assert client.autopilot_heartbeat.system_status == 1, "armable before 5 s of simulated time"
+        for t in range(4010, 5510, 10):
+            _step(client, t)
+        assert client.autopilot_heartbeat.system_status == 3, "not armable after 5.5 s of simulated time"
+        assert time.monotonic() - wall < 60.0  # 550 steps, far faster than real time on any machine
+        client.close()
+
+
+def _fly(tmp_path, name: str, *args: str) -> tuple[dict, object]:
+    report, flight = tmp_path / f"{name}.json", tmp_path / f"{name}.mcap"
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--sim", "--lockstep", *args,
+                           "--record", str(flight), "--report", str(report)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(report.read_text()), read_recording(flight)
+
+
+def _assert_same_flight(tmp_path, *args: str) -> dict:
+    (r1, rec1), (r2, rec2) = _fly(tmp_path, "a", *args), _fly(tmp_path, "b", *args)
+    differ = sorted(k for k in set(r1) | set(r2) if k not in WALL_FIELDS and r1.get(k) != r2.get(k))
+    assert not differ, {k: (r1.get(k), r2.get(k)) for k in differ}
+    for topic in (TICK, MEASUREMENT):
+        a, b = rec1.of(topic), rec2.of(topic)
+        assert len(a) == len(b) > 0, topic
+        first = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), None)
+        assert first is None, (topic, a[first], b[first])
+    return r1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_a_lockstep_flight_is_the_same_twice(tmp_path, autopilot):
+    r = _assert_same_flight(tmp_path, "--autopilot", autopilot, "--tracker", "truth", "--seconds", "12", "--seed", "4")
+    assert r["lockstep"] and r["sim_latency_ms"] == 5.0
+    assert r["end_state"] == "hold" and r["in_view_fraction"] == 1.0, r
+    assert r["frames"] == 12 * 20  # the camera's 20 Hz grid in simulated time, every frame processed
+    assert r["setpoint_rate_hz"] == pytest.approx(20.0, abs=0.01)
+
+
+@pytest.mark.slow
+def test_a_lockstep_flight_with_the_spiking_model_is_the_same_twice(tmp_path):
+    r = _assert_same_flight(tmp_path, "--scenario", "demo", "--tracker", "demo", "--seconds", "8", "--seed", "0",
+                            "--sim-latency-ms", "60")
+    assert r["sim_latency_ms"] == 60.0 and r["end_state"] == "hold", r
+    # one frame each 60 ms of charged tracking, on the camera's 50 ms grid: every second frame
+    assert r["frames"] == 8 * 10
+
+
+def test_lockstep_needs_the_embedded_simulator(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--connect", "udpin:127.0.0.1:1",
+                           "--lockstep", "--source", "0", "--box", "1,1,5,5", "--report", str(tmp_path / "r.json")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "--lockstep needs --sim" in proc.stderr, proc.stderr[-2000:]
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--sim", "--sim-latency-ms", "20",
+                           "--report", str(tmp_path / "r.json")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "--sim-latency-ms needs --lockstep" in proc.stderr, proc.stderr[-2000:]
+
+
+def test_a_lockstep_client_learns_when_the_simulator_is_gone():
+    """An endpoint that never answers fails the clock's step with a clear error, not a hang."""
+
+    class Silent:
+        def lockstep_request(self, t_ms: int) -> None:
+            pass
+
+        def lockstep_wait(self, t_ms: int, wall_timeout_s: float) -> int:
+            raise LockstepError(f"no lockstep answer for t={t_ms} ms")
+
+    clock = LockstepClock(step_ms=10)
+    clock.add_endpoint(Silent())
+    with pytest.raises(LockstepError, match="no lockstep answer"):
+        with clock.participant():
+            clock.sleep(0.1)
