@@ -92,7 +92,8 @@ class SimCameraBridge:
     """A FrameSource over MAVLink: `read()` returns the newest rendered frame, never a queue."""
 
     def __init__(self, url: str, world: World | None = None, camera: CameraConfig | None = None,
-                 telemetry_hz: float = 50.0, target_system: int = 1, seed: int = 0, clock=None) -> None:
+                 telemetry_hz: float = 50.0, target_system: int = 1, seed: int = 0, clock=None,
+                 images: bool = True) -> None:
         self.url = url
         self.world = world or World.build(WorldConfig(seed=seed))
         self.camera = Camera(self.world, camera, seed=seed)
@@ -103,6 +104,9 @@ class SimCameraBridge:
         self.conn = mavutil.mavlink_connection(url, source_system=target_system, source_component=100, retries=10)
         self.gimbal_pitch_deg: float | None = None
         self.clock = clock  # None: the wall clock
+        # False: frames carry the truth only (no image), for a tracker that reads only the truth and
+        # a run that records nothing: the truth is the same code as the render's, at a quarter the cost
+        self.images = images
         self._lockstep = bool(clock is not None and getattr(clock, "simulated", False))
         self._marker_ms = -1
         self._marker = threading.Condition()
@@ -193,8 +197,10 @@ class SimCameraBridge:
         if pose is None:
             return None
         pose.gimbal_pitch_deg = self.gimbal_pitch_deg
-        frame: RenderedFrame = self.camera.render(pose)
         captured_at = self.clock.now() if self.clock is not None else time.monotonic()
+        if not self.images:
+            return CapturedFrame(None, captured_at, pose.time_s, self.camera.truth(pose), pose)
+        frame: RenderedFrame = self.camera.render(pose)
         return CapturedFrame(frame.image, captured_at, pose.time_s, frame.truth, pose)
 
     def close(self) -> None:

@@ -246,8 +246,10 @@ def run(args: argparse.Namespace) -> int:
                             start_delay_s=boot + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
             world_cfg = demo_world(**world_kw) if args.scenario == "demo" else WorldConfig(**world_kw)
             world = World.build(world_cfg)
-            source = SimulatedCamera(SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed, clock=clock),
-                                     clock=clock)
+            # the simulator's true box needs no image unless the run records one
+            images = not (args.tracker == "truth" and record_path is None)
+            source = SimulatedCamera(SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed, clock=clock,
+                                                     images=images), clock=clock)
             camera = CameraModel(cam_cfg.width, cam_cfg.height, cam_cfg.hfov_deg, cam_cfg.mount_pitch_deg, cam_cfg.gimbal)
         else:
             if not args.source or not args.box:
