@@ -1,13 +1,15 @@
 # make run   - set up .venv if missing and run the main job
 # make test  - set up .venv (with test extras) if missing and run the test suite
 # make bench - tracker speed benchmark (JSON under runs/)
+# make test-floors - a second venv, .venv-floors, with every dependency at pyproject.toml's lower
+#              bound (.ci/floor_constraints.py writes the pins), and the fast tests on it
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 STAMP := $(VENV)/.installed
 
-.PHONY: venv run test test-fast bench clean
+.PHONY: venv run test test-fast test-floors bench clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -30,8 +32,30 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
+# The floors venv is made anew whenever pyproject.toml changes, so nothing newer is left in it.
+FLOORS := .venv-floors
+FLOORS_STAMP := $(FLOORS)/.installed
+# Left out of its run: torch-only training and compute-path tests (the same torch 2.13.0 as in
+# .venv, where `make test` runs them); kept: every test that reaches the other dependencies, and
+# the MAVSDK flights (marked slow), the only tests of the mavsdk package.
+FLOORS_SKIP := test_weight_averaging test_training_validation test_int8_path test_grid_training test_fast_path
+FLOORS_MAVSDK := tests/test_sim_mavsdk.py "tests/test_fly_sim.py::test_truth_tracker_follows_through_mavsdk"
+
+$(FLOORS_STAMP): pyproject.toml .ci/floor_constraints.py
+	rm -rf $(FLOORS)
+	$(PYTHON) -m venv $(FLOORS)
+	$(FLOORS)/bin/pip install --quiet --upgrade pip
+	$(FLOORS)/bin/python .ci/floor_constraints.py > $(FLOORS)/constraints-floors.txt
+	$(FLOORS)/bin/pip install --quiet -c $(FLOORS)/constraints-floors.txt torch==2.13.0
+	$(FLOORS)/bin/pip install --quiet -c $(FLOORS)/constraints-floors.txt -e '.[test]'
+	touch $(FLOORS_STAMP)
+
+test-floors: $(FLOORS_STAMP)
+	$(FLOORS)/bin/python -m pytest -q -m "not slow" $(foreach t,$(FLOORS_SKIP),--ignore=tests/$(t).py)
+	$(FLOORS)/bin/python -m pytest -q $(FLOORS_MAVSDK)
+
 bench: $(STAMP)
 	$(PY) benchmarks/bench_tracker.py --json runs/bench_tracker.json
 
 clean:
-	rm -rf $(VENV) runs build *.egg-info
+	rm -rf $(VENV) $(FLOORS) runs build *.egg-info
