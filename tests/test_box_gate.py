@@ -5,7 +5,7 @@ not; at the default the look-alike's box is taken.
 The numbers are the demo mission's second pass as a slow companion (5.5 frames/s) flew it with
 the mirror average: the target held at (314, 242) in the image, one frame scored 0.29, then the
 tracker answered on the look-alike 75 px away with score 0.75, gate distance 6.7. The default
-stays 8 (docs/demo-model-experiments.md, 2026-12-17: the target's own boxes reach 5.8 where it
+stays 8 (docs/experiments/2026-12-17-box-gate-rule.md: the target's own boxes reach 5.8 where it
 comes out from under the bridge); the setting is there for `--filter box_gate_mahalanobis=5`."""
 
 import math

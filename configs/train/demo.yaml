@@ -3,7 +3,7 @@
 # sim_bridge follow-me renders) plus the real sot-train sequences except eight aerial ones: the
 # four kept for validation (the same four the README's `statrack eval --dataset sot-train`
 # scores) and the harder selection split (bike1, group3_2, truck4_1, wakeboard5), on which
-# recipes are compared unseen (docs/demo-model-experiments.md).
+# recipes are compared unseen (docs/experiments/2026-12-14-v5-harder-split.md).
 #
 #   statrack train --config configs/train/demo.yaml
 #

@@ -4,7 +4,7 @@
 # recipe and schedule with the harder selection split held out as well as the four validation
 # sequences: bike1, group3_2, truck4_1 and wakeboard5, the 100-frame aerial training sequences
 # where OpenCV MIL keeps the target within 20 px in under 85% of frames (picked by the OpenCV
-# trackers alone, docs/demo-model-experiments.md). Everything not written here is
+# trackers alone, docs/experiments/2026-12-14-lookalike-harder-split.md). Everything not written here is
 # demo_split2's, so the pair differs only in the recipe.
 # Reproduce: statrack train --config configs/train/demo_lookalike_split2.yaml
 base: demo_split2.yaml

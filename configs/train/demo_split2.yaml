@@ -2,7 +2,7 @@
 # held out of training as well as the four validation sequences: bike1, group3_2, truck4_1 and
 # wakeboard5, the 100-frame aerial training sequences where OpenCV MIL keeps the target within
 # 20 px in under 85% of frames (picked by the OpenCV trackers alone,
-# docs/demo-model-experiments.md). configs/train/demo.yaml now resolves to the same config
+# docs/experiments/2026-12-14-v5-harder-split.md). configs/train/demo.yaml now resolves to the same config
 # (output folder aside; a test pins it); this file stays as the first half of the recipe
 # comparison, kept standalone so that a later change to demo.yaml cannot rewrite it.
 # demo_lookalike_split2.yaml is this file plus the look-alike recipe.

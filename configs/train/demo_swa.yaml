@@ -1,4 +1,4 @@
-# Measured and NOT shipped (docs/demo-model-experiments.md, "Weight averaging from v5"): run
+# Measured and NOT shipped (docs/experiments/2026-12-15-weight-averaging.md): run
 # 2026-12-15 from commit 5b7ce9e, stopped by the cap at step 680 (22 snapshots); rounded onto the
 # grid it scored below v5 on the harder split (22.3 / 50.2 against 33.0 / 77.9) and on both
 # held-out seed sets, so by the rule written before the run v5 stays.
@@ -14,7 +14,7 @@
 #   statrack train --config configs/train/demo_swa.yaml init_from=runs/train/demo/model.pt
 #
 # Why: two seeds of v5's recipe land 5-10 AUC points apart on held-out data
-# (docs/demo-model-experiments.md), and its validation curve moves by several points between
+# (docs/experiments/2026-12-15-weight-averaging.md), and its validation curve moves by several points between
 # checkpoints 500 steps apart, so a single set of final weights is a draw from a wide spread.
 # The mean of weights along one trajectory is the usual way to land nearer its centre (flatter
 # minimum, better generalisation) at the cost of a few minutes. The two stages together take

@@ -1,7 +1,7 @@
 # Measured and NOT shipped (2026-12-15, commit 7572bc0, capped at step 655): harder split 17.0 /
-# 53.9 against v5's 33.0 / 77.9, so v5 stays; docs/demo-model-experiments.md has the figures.
+# 53.9 against v5's 33.0 / 77.9, so v5 stays; docs/experiments/2026-12-15-weight-averaging.md has the figures.
 #
-# An ablation of demo_swa.yaml (docs/demo-model-experiments.md, "Weight averaging from v5"): the
+# An ablation of demo_swa.yaml (docs/experiments/2026-12-15-weight-averaging.md): the
 # same averaging stage from v5 on the generated sequences only (synthetic and sim_bridge renders,
 # no real sot-train sequences). demo_swa.yaml's stage left the held-out seeds level and the
 # harder split (unseen real) far lower; this run says whether re-fitting the 24 real training
