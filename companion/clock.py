@@ -46,9 +46,9 @@ class LockstepEndpoint(Protocol):
     def lockstep_request(self, t_ms: int) -> None:
         """Allow the simulator to advance to t_ms (sends SYSTEM_TIME)."""
 
-    def lockstep_wait(self, t_ms: int, wall_timeout_s: float) -> int:
-        """Until the link's messages up to the simulator's marker for t_ms (or later) have been
-        handled; return the marker's time in ms."""
+    def lockstep_marker(self, t_ms: int, wait_s: float) -> int:
+        """The newest end-of-step marker the link has handled, in ms, after waiting up to wait_s
+        for one at t_ms or later."""
 
 
 class MonotonicClock:
@@ -248,8 +248,19 @@ class LockstepClock:
             return
         for endpoint in self.endpoints:
             endpoint.lockstep_request(target_ms)
+        # an unanswered request is sent again: a UDP client's first datagrams go nowhere until it
+        # has heard from the simulator, and the simulator keeps the largest allowance it has seen
+        deadline = time.monotonic() + self.wall_timeout_s
+        reached = []
+        for endpoint in self.endpoints:
+            while (marker := endpoint.lockstep_marker(target_ms, 0.2)) < target_ms:
+                if time.monotonic() > deadline:
+                    raise LockstepError(f"no answer from the simulator to the lockstep step to {target_ms} ms "
+                                        f"within {self.wall_timeout_s:.0f} s ({type(endpoint).__name__})")
+                endpoint.lockstep_request(target_ms)
+            reached.append(marker)
         # the simulator may be ahead (a companion joining a lockstep simulator late): follow its time
-        self._now_ms = min(endpoint.lockstep_wait(target_ms, self.wall_timeout_s) for endpoint in self.endpoints)
+        self._now_ms = min(reached)
         self.steps += 1
 
 

@@ -166,17 +166,11 @@ class SimCameraBridge:
             self._request_streams()
         self.conn.mav.system_time_send(0, t_ms)
 
-    def lockstep_wait(self, t_ms: int, wall_timeout_s: float) -> int:
-        """Until the receiver has seen the simulator's marker for t_ms: the step's poses are in the buffer."""
-        # an unanswered request is sent again: a UDP client's first datagrams go nowhere until
-        # it has heard from the simulator, and the simulator takes the largest allowance it has seen
-        end = time.monotonic() + wall_timeout_s
+    def lockstep_marker(self, t_ms: int, wait_s: float) -> int:
+        """The newest end-of-step marker seen, after waiting up to wait_s for one at t_ms or later
+        (everything the link received before that marker has been handled by then)."""
         with self._marker:
-            while not self._marker.wait_for(lambda: self._marker_ms >= t_ms, 0.2):
-                if time.monotonic() > end:
-                    raise BridgeError(f"no lockstep answer from the simulator on {self.url} for t={t_ms} ms "
-                                f"within {wall_timeout_s:.0f} s")
-                self.conn.mav.system_time_send(0, t_ms)
+            self._marker.wait_for(lambda: self._marker_ms >= t_ms, wait_s)
             return self._marker_ms
 
     def wait_ready(self, timeout: float = 30.0) -> Pose:

@@ -181,18 +181,22 @@ def test_lockstep_needs_the_embedded_simulator(tmp_path):
     assert proc.returncode == 2 and "--sim-latency-ms needs --lockstep" in proc.stderr, proc.stderr[-2000:]
 
 
-def test_a_lockstep_client_learns_when_the_simulator_is_gone():
-    """An endpoint that never answers fails the clock's step with a clear error, not a hang."""
+def test_a_lockstep_step_that_is_never_answered_fails_clearly(tmp_path):
+    """A simulator that stopped answering fails the clock's step with a clear error, not a hang:
+    a real simulator process is started, then killed, under a lockstep link."""
+    from companion.vehicle.pymavlink_link import PymavlinkLink
 
-    class Silent:
-        def lockstep_request(self, t_ms: int) -> None:
-            pass
-
-        def lockstep_wait(self, t_ms: int, wall_timeout_s: float) -> int:
-            raise LockstepError(f"no lockstep answer for t={t_ms} ms")
-
-    clock = LockstepClock(step_ms=10)
-    clock.add_endpoint(Silent())
-    with pytest.raises(LockstepError, match="no lockstep answer"):
-        with clock.participant():
-            clock.sleep(0.1)
+    sim_urls, urls = loopback_links("px4", 1)
+    clock = LockstepClock(step_ms=10, wall_timeout_s=2.0)
+    with simulator("px4", sim_urls[0], tmp_path / "sim.log", "--lockstep", killed_by_test=True) as proc:
+        link = PymavlinkLink(urls[0], "px4", clock=clock)
+        try:
+            with clock.participant():
+                clock.sleep(0.5)  # the simulator answers
+                assert clock.now() == 0.5
+                proc.kill()
+                proc.wait(10)
+                with pytest.raises(LockstepError, match="no answer from the simulator"):
+                    clock.sleep(0.5)
+        finally:
+            link.close()
