@@ -33,11 +33,14 @@ import threading
 import time
 from typing import Callable, Iterator, Protocol
 
+from tracker.errors import StatrackError
+
 log = logging.getLogger(__name__)
 
 
-class LockstepError(RuntimeError):
-    """The simulator stopped answering a lockstep step (it died, or the link is gone)."""
+class LockstepError(StatrackError, RuntimeError):
+    """The simulator stopped answering a lockstep step (it died, or the link is gone): the
+    mission ends like on a lost link, and the CLI prints it as one line."""
 
 
 class LockstepEndpoint(Protocol):
@@ -162,6 +165,10 @@ class LockstepClock:
             self._wake[me] = self._now_ms
             self._dispatch()
             while self._holder != me:
+                if self._failure is not None:
+                    self._wake.pop(me, None)
+                    self._order.remove(me)
+                    self._raise_if_failed()
                 self._cv.wait(0.5)
             self._wake.pop(me, None)
         try:
@@ -180,6 +187,8 @@ class LockstepClock:
                 placeholder = slot["id"]
                 self._order[self._order.index(placeholder)] = me
                 self._wake[me] = self._wake.pop(placeholder)
+                if self._holder == placeholder:  # handed the turn before it could take it
+                    self._holder = me
                 ready.set()
                 self._dispatch()
                 while self._holder != me and self._failure is None:
@@ -205,6 +214,11 @@ class LockstepClock:
         """Wait for a participant to finish, letting simulated time run meanwhile."""
         end = self.now() + timeout
         while thread.is_alive() and self.now() < end:
+            with self._cv:
+                gone = thread.ident not in self._order
+            if gone:  # it has left lockstep and is only ending: no more simulated time for it
+                thread.join(timeout)
+                return
             self.sleep(self.step_ms / 1000.0)
 
     def _leave(self, me: int) -> None:

@@ -18,7 +18,7 @@ import numpy as np
 
 from tracker.base import SearchGuidedTracker, iou
 
-from .clock import LockstepClock, MonotonicClock
+from .clock import LockstepClock, LockstepError, MonotonicClock
 from .control import FollowConfig
 from .filter import FilterConfig
 from .geometry import CameraModel
@@ -168,7 +168,7 @@ class Mission:
                 self._record(ACTIVATE, self.clock.now(), {"velocity_ned": velocity})
             self.link.start_follow()
             self._follow(first)
-        except LinkError as exc:
+        except (LinkError, LockstepError) as exc:
             self.event("link_error", str(exc))
             self.end_state = f"failed in {self.phase}: {exc}"
         except Exception as exc:  # a bug or bad input must not leave the vehicle in the follow mode
@@ -259,7 +259,7 @@ class Mission:
                 self.link.land()
             elif action == HOLD:
                 self.link.hold()
-        except LinkError as exc:
+        except (LinkError, LockstepError) as exc:
             self.event("end_action_failed", f"{action}: {exc}")
         self.end_state = {"hold": "hold", "return": "returning", "land": "landing"}.get(action, action)
         log.info("mission end: %s (%s)", self.end_state, why)
@@ -382,7 +382,7 @@ class Mission:
     def _safe_call(self, call) -> None:
         try:
             call()
-        except LinkError as exc:
+        except (LinkError, LockstepError) as exc:
             self.event("command_failed", str(exc))
 
     def _measure(self, state, truth) -> None:

@@ -1,8 +1,10 @@
 """The mission scorecard: one row per seed from `statrack fly` reports, the aggregate a release is
 judged by, and its table, JSON and plot.
 
-A mission succeeds when the target was in view in at least 95% of frames and the flight did not
-end returning or landing because of a safety event, nor fail. The first loss is the first safety
+A mission succeeds when the target was in view in at least 95% of frames, the flight did not
+fail, was not taken over by an operator, and did not end returning or landing because of a
+safety event (the geofence, the lost-target ladder's last step, a lost link); a return or landing
+that is the mission's configured end action is no failure. The first loss is the first safety
 event that means the follow broke down (target lost, geofence, takeover, link lost, an internal
 error), with its time from the mission's start.
 """
@@ -16,6 +18,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 SUCCESS_IN_VIEW = 0.95
+SAFETY_ENDS = ("geofence", "target_lost_final", "link_lost")  # events that send the vehicle home or down
 LOSS_KINDS = ("target_lost_stop", "target_lost_hold", "target_lost_final", "geofence", "takeover", "link_lost",
               "link_error", "internal_error")
 
@@ -38,7 +41,9 @@ def row_from_report(seed: int, report: dict) -> MissionRow:
     in_view = report.get("in_view_fraction")
     end = str(report.get("end_state", "unknown"))
     loss = next((e for e in report.get("safety_events", []) if e.get("kind") in LOSS_KINDS), None)
-    failed = end.startswith("failed") or end in ("returning", "landing")
+    kinds = {e.get("kind") for e in report.get("safety_events", [])}
+    failed = (end.startswith("failed") or "takeover" in kinds or end == "released to the operator"
+              or (end in ("returning", "landing") and bool(kinds & set(SAFETY_ENDS))))
     return MissionRow(
         seed=seed,
         in_view_pct=None if in_view is None else round(100.0 * in_view, 2),

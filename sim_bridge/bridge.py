@@ -159,7 +159,10 @@ class SimCameraBridge:
 
     # -- lockstep endpoint ---------------------------------------------------------------------
     def lockstep_request(self, t_ms: int) -> None:
-        if t_ms >= self._next_stream_request_ms and (not self.poses.position or not self.poses.attitude):
+        # until the first marker the request may not have reached the simulator (a UDP client cannot
+        # send before it has heard from it): ask with every request until then
+        if self._marker_ms < 0 or (t_ms >= self._next_stream_request_ms
+                                   and (not self.poses.position or not self.poses.attitude)):
             self._next_stream_request_ms = t_ms + 2000  # ask again every 2 s of simulated time until answered
             self.conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_CAMERA, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
                                          0, 0, 0)

@@ -10,7 +10,8 @@ time (`speed`); every rate and timeout is in simulated time, as in SITL.
 
 In lockstep (`lockstep=True`) simulated time does not follow the wall clock at all: it advances
 one physics step at a time, and only as far as every lockstep client has allowed. A client takes
-part by sending SYSTEM_TIME with `time_boot_ms` = the time it allows; the simulator steps to
+part by sending SYSTEM_TIME with `time_unix_usec` = 0 and `time_boot_ms` = the time it allows (a
+ground station's SYSTEM_TIME carries its wall time and is no allowance); the simulator steps to
 the smallest time allowed by its lockstep links and answers each of them, when its time has
 reached that link's allowance, with its own SYSTEM_TIME (`time_boot_ms` = simulated time), the
 marker after which a client has everything the step sent. Until the first allowance arrives the
@@ -310,7 +311,8 @@ class VehicleSimulator:
         """Forward what is not for the autopilot alone to the other links, as PX4 (MAV_x_FORWARD)
         and ArduPilot route between their MAVLink ports: a ground station then reaches the
         companion (camera tracking commands) and sees its heartbeat and tracking status."""
-        if len(self.links) < 2 or (self.cfg.lockstep and msg.get_type() == "SYSTEM_TIME"):
+        if len(self.links) < 2 or (self.cfg.lockstep and msg.get_type() == "SYSTEM_TIME"
+                                   and int(msg.time_unix_usec) == 0):
             return
         ts = getattr(msg, "target_system", None)
         tc = getattr(msg, "target_component", None)
@@ -351,7 +353,8 @@ class VehicleSimulator:
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             if self._for_us(msg):
                 self._param(link, msg, kind)
-        elif kind == "SYSTEM_TIME" and self.cfg.lockstep:
+        elif kind == "SYSTEM_TIME" and self.cfg.lockstep and int(msg.time_unix_usec) == 0:
+            # a lockstep allowance (a ground station's SYSTEM_TIME carries its wall time: not one)
             allowed = int(msg.time_boot_ms)
             if link.lockstep_allowed_ms is None or allowed > link.lockstep_allowed_ms:
                 link.lockstep_allowed_ms = allowed

@@ -20,8 +20,13 @@ def _report(in_view: float, end_state: str = "hold", events=()) -> dict:
 def test_success_needs_the_target_in_view_and_no_safety_return():
     assert row_from_report(0, _report(0.95)).succeeded
     assert not row_from_report(1, _report(0.949)).succeeded
-    assert not row_from_report(2, _report(1.0, "returning")).succeeded
-    assert not row_from_report(3, _report(1.0, "landing")).succeeded
+    lost = [{"t": 90.0, "kind": "target_lost_final", "detail": "target lost for 12 s: return"}]
+    fence = [{"t": 80.0, "kind": "geofence", "detail": "outside the fence"}]
+    assert not row_from_report(2, _report(1.0, "returning", lost)).succeeded
+    assert not row_from_report(3, _report(1.0, "landing", fence)).succeeded
+    assert row_from_report(8, _report(1.0, "returning")).succeeded  # --end return, as configured
+    assert not row_from_report(9, _report(1.0, "released to the operator",
+                                          [{"t": 50.0, "kind": "takeover", "detail": "mode changed"}])).succeeded
     assert not row_from_report(4, _report(1.0, "failed in takeoff: refused")).succeeded
     assert not failed_row(5, "no report").succeeded
 
@@ -36,7 +41,7 @@ def test_the_first_loss_is_the_first_event_that_breaks_the_follow():
 
 
 def test_the_aggregate_counts_and_names_the_failures():
-    rows = [row_from_report(0, _report(1.0)), row_from_report(1, _report(0.5, "returning")),
+    rows = [row_from_report(0, _report(1.0)), row_from_report(1, _report(0.5, "hold")),
             row_from_report(2, _report(0.97))]
     agg = aggregate(rows)
     assert agg["missions"] == 3 and agg["succeeded"] == 2 and agg["failed_seeds"] == [1]

@@ -145,11 +145,14 @@ class PymavlinkLink:
             return
         if msg.get_srcSystem() != self.target[0]:
             return
-        if kind == "SYSTEM_TIME" and self.clock.simulated and msg.get_srcComponent() == self.target[1]:
-            with self._marker:  # the end of a lockstep step: everything before it has been handled
-                self._marker_ms = max(self._marker_ms, int(msg.time_boot_ms))
-                self._marker.notify_all()
-            return
+        if self.clock.simulated:
+            if kind == "SYSTEM_TIME" and msg.get_srcComponent() == self.target[1]:
+                with self._marker:  # the end of a lockstep step: everything before it has been handled
+                    self._marker_ms = max(self._marker_ms, int(msg.time_boot_ms))
+                    self._marker.notify_all()
+                return
+            if self._marker_ms < 0:
+                return  # the simulator's discovery heartbeats come at wall-clock moments: not the flight's
         if kind == "COMMAND_ACK" and getattr(msg, "target_component", self.source_component) in (0, self.source_component):
             self._acks.put(msg)
         if msg.get_srcComponent() != self.target[1]:
