@@ -7,7 +7,7 @@ sequences. This script runs the whole sequence set `--runs` times in one process
 starting from wherever the previous one left the generator, and prints each run's figures with
 their median and range: the spread a one-run comparison against the baseline has to clear.
 
-    python benchmarks/bench_baseline_spread.py --dataset sot-train --root ../shared/data/sot-train \
+    python benchmarks/bench_baseline_spread.py --dataset sot-train --root DATA/sot-train \
         --sequences uav123_10fps_boat5,uav123_10fps_car14,uav123_10fps_person11,uavdt_S1606 --runs 10
 """
 

@@ -112,9 +112,9 @@ class LockstepClock:
         self.steps = 0
         self._now_ms = 0
         self._cv = threading.Condition()
-        self._order: list[int] = []          # participants, in registration order
-        self._wake: dict[int, int] = {}      # waiting participants -> wake time (ms)
-        self._holder: int | None = None      # the participant that runs now
+        self._order: list[threading.Thread] = []          # participants, in registration order
+        self._wake: dict[threading.Thread, int] = {}      # waiting participants -> wake time (ms)
+        self._holder: threading.Thread | None = None      # the participant that runs now
         self._failure: BaseException | None = None
 
     # -- time ---------------------------------------------------------------------------------
@@ -129,7 +129,7 @@ class LockstepClock:
         self.sleep_until(self.now() + max(seconds, 0.0))
 
     def sleep_until(self, t: float) -> None:
-        me = threading.get_ident()
+        me = threading.current_thread()
         with self._cv:
             if me not in self._order:
                 # not a lockstep thread (a library's worker): it must not hold simulated time up
@@ -158,7 +158,7 @@ class LockstepClock:
     @contextlib.contextmanager
     def participant(self) -> Iterator[None]:
         """The calling thread takes part in lockstep for the duration of the block."""
-        me = threading.get_ident()
+        me = threading.current_thread()
         with self._cv:
             if me not in self._order:
                 self._order.append(me)
@@ -178,19 +178,10 @@ class LockstepClock:
 
     def start_thread(self, target: Callable[[], None], name: str) -> threading.Thread:
         """A new participant, registered before it starts so that time cannot move without it."""
-        ready = threading.Event()
-        slot: dict[str, int] = {}
 
         def run() -> None:
-            me = threading.get_ident()
+            me = threading.current_thread()
             with self._cv:
-                placeholder = slot["id"]
-                self._order[self._order.index(placeholder)] = me
-                self._wake[me] = self._wake.pop(placeholder)
-                if self._holder == placeholder:  # handed the turn before it could take it
-                    self._holder = me
-                ready.set()
-                self._dispatch()
                 while self._holder != me and self._failure is None:
                     self._cv.wait(0.5)
                 self._wake.pop(me, None)
@@ -202,12 +193,9 @@ class LockstepClock:
 
         thread = threading.Thread(target=run, name=name, daemon=True)
         with self._cv:
-            placeholder = -id(thread)
-            slot["id"] = placeholder
-            self._order.append(placeholder)
-            self._wake[placeholder] = self._now_ms
+            self._order.append(thread)
+            self._wake[thread] = self._now_ms  # due now, after the participants registered before it
         thread.start()
-        ready.wait(5.0)
         return thread
 
     def join(self, thread: threading.Thread, timeout: float) -> None:
@@ -215,13 +203,13 @@ class LockstepClock:
         end = self.now() + timeout
         while thread.is_alive() and self.now() < end:
             with self._cv:
-                gone = thread.ident not in self._order
+                gone = thread not in self._order
             if gone:  # it has left lockstep and is only ending: no more simulated time for it
                 thread.join(timeout)
                 return
             self.sleep(self.step_ms / 1000.0)
 
-    def _leave(self, me: int) -> None:
+    def _leave(self, me: threading.Thread) -> None:
         with self._cv:
             if me in self._order:
                 self._order.remove(me)
