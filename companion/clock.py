@@ -265,5 +265,3 @@ class LockstepClock:
         self._now_ms = min(reached)
         self.steps += 1
 
-
-Clock = MonotonicClock | LockstepClock
