@@ -10,13 +10,13 @@ the safety governor, whatever the tracker's speed. The report measures what user
 from __future__ import annotations
 
 import logging
-import math
 import threading
 from dataclasses import asdict, dataclass, field
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
-from tracker.base import SearchGuidedTracker, iou
+from tracker.base import SearchGuidedTracker
 
 from .clock import LockstepClock, LockstepError, MonotonicClock
 from .control import FollowConfig
@@ -59,18 +59,16 @@ def _interval_stats(times: np.ndarray) -> dict:
     return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "std": float(d.std())}
 
 
-class TruthTracker:
-    """The simulator's true box as the tracker, so control can be judged apart from tracking."""
+class FlightObserver(Protocol):
+    """Watches a flight without taking part in it (scoring against a simulator's truth:
+    `companion.truth_score.TruthScore`). Called under the mission's lock, in the order the
+    pipeline saw each frame and tick."""
 
-    name = "truth"
+    def frame(self, truth: Any, box: Sequence[float] | None, initial: bool = False) -> None: ...
 
-    def init(self, frame: np.ndarray, box) -> None:
-        pass
+    def tick(self, t: float, position_ned: Sequence[float]) -> None: ...
 
-    def update_from_truth(self, truth) -> tuple[tuple[float, float, float, float] | None, float]:
-        if truth is None or truth.box is None or truth.visibility < 0.3:
-            return None, 0.0
-        return truth.box, 1.0
+    def report(self) -> dict: ...
 
 
 class Mission:
@@ -78,34 +76,35 @@ class Mission:
 
     `recorder` (a `companion.recording.Recorder`, optional) receives every frame, truth, tracker
     result and pipeline input/output; the pipeline calls and their recording happen under one
-    lock, so the recorded order is the order in which they were applied.
+    lock, so the recorded order is the order in which they were applied. `observer` (optional)
+    sees the same frames and ticks and adds its measurements to the report.
+
+    A tracker answers from the image (`update`, or `update_near` with the box filter's search
+    region); one that needs the whole frame (the simulator's truth as tracker) has `update_frame`.
     """
 
     def __init__(self, link: VehicleLink, source: FrameSource, tracker, camera: CameraModel,
                  cfg: MissionConfig | None = None, gcs=None, recorder=None,
-                 clock: MonotonicClock | LockstepClock | None = None) -> None:
+                 clock: MonotonicClock | LockstepClock | None = None,
+                 observer: FlightObserver | None = None) -> None:
         self.link, self.source, self.tracker, self.camera = link, source, tracker, camera
         # the one clock every phase, loop, timestamp and wait of the mission reads (the link's)
         self.clock = clock or getattr(link, "clock", None) or MonotonicClock()
         self._guidable = isinstance(tracker, SearchGuidedTracker)  # the box filter may set its search region
         self.gcs = gcs  # GroundStationInterface: camera-tracking commands and status
         self.recorder = recorder
+        self.observer = observer
         self.cfg = cfg or MissionConfig()
         self.pipeline = FollowPipeline(camera, self.cfg.follow, self.cfg.safety, self.cfg.filter)
         self.lock = threading.Lock()  # pipeline state + recording order
         self._seq = 0
         self._events_recorded = 0
-        self._truth = None
         self.stop = threading.Event()
         self.end_state = "not started"
         self.t0 = self.clock.now()
         # measurements for the report
         self.frames = 0
         self.frames_not_found = 0  # the tracker kept its box without seeing the target
-        self.in_view: list[bool] = []
-        self.ious: list[float] = []
-        self.distance_errors: list[float] = []
-        self.height_errors: list[float] = []
         self.latencies: list[float] = []
         self.setpoint_times: list[float] = []
         self._latency_capture: float | None = None
@@ -211,7 +210,8 @@ class Mission:
             self._record(INIT, frame.capture_time, {"frame_index": frame.index, "capture_time": frame.capture_time,
                                                     "box": list(box), "origin": origin, "retarget": retarget})
             self._apply_measurement(frame, box, 1.0, True, pose, initial=True)
-            self._truth = frame.truth
+            if self.observer is not None:
+                self.observer.frame(frame.truth, box, initial=True)
 
     def _follow(self, first: Frame) -> None:
         streamer = self.clock.start_thread(self._setpoint_loop, name="setpoints")
@@ -271,29 +271,22 @@ class Mission:
 
     def _process(self, frame: Frame) -> None:
         self._record_frame(frame)
-        if isinstance(self.tracker, TruthTracker):
-            box, score = self.tracker.update_from_truth(frame.truth)
-            self.clock.charge(frame.capture_time)
-            raw_box, valid, found, hint = box, box is not None, box is not None, None
+        hint = None
+        if hasattr(self.tracker, "update_frame"):
+            result = self.tracker.update_frame(frame)
         else:
             with self.lock:
                 hint = self.pipeline.search_box(frame.capture_time) if self._guidable else None
             result = self.tracker.update(frame.image) if hint is None else self.tracker.update_near(frame.image, hint)
-            self.clock.charge(frame.capture_time)  # lockstep: the result is ready a fixed latency after capture
-            raw_box, valid, found, score = result.box, bool(result.valid), bool(result.found), float(result.score)
-            box = result.box if result.valid else None
-            if frame.truth is not None and frame.truth.box is not None:
-                self.ious.append(iou(result.box, frame.truth.box))
+        self.clock.charge(frame.capture_time)  # lockstep: the result is ready a fixed latency after capture
+        raw_box, valid, found, score = result.box, bool(result.valid), bool(result.found), float(result.score)
         self.frames += 1
         self.frames_not_found += not found
-        if frame.truth is not None:
-            self.in_view.append(bool(frame.truth.in_view))
-            if isinstance(self.tracker, TruthTracker) and frame.truth.box is not None:
-                self.ious.append(1.0)
         pose = self._pose_at(frame.capture_time)
         with self.lock:
             self._apply_measurement(frame, raw_box, score, valid, pose, initial=False, search_box=hint, found=found)
-            self._truth = frame.truth
+            if self.observer is not None:
+                self.observer.frame(frame.truth, raw_box)
 
     def _apply_measurement(self, frame: Frame, raw_box, score: float, valid: bool, pose: Pose,
                            initial: bool, search_box=None, found: bool = True) -> None:
@@ -345,12 +338,14 @@ class Mission:
                             bool(self.link.follow_mode_active(state)), state.last_heartbeat)
         with self.lock:
             outcome = self.pipeline.tick(inputs)
-            capture, truth = self._last_measured_capture, self._truth
+            capture = self._last_measured_capture
             self._record(TICK, now, {**inputs.to_dict(), "setpoint": setpoint_to_list(outcome.setpoint),
                                      "action": outcome.action, "command": outcome.command,
                                      "target_estimate": outcome.target_estimate,
                                      "velocity_ned": [float(v) for v in state.velocity_ned]})
             self._record_new_events()
+            if self.observer is not None:
+                self.observer.tick(now, state.position_ned)
         out = outcome.setpoint
         if out is not None:
             try:
@@ -362,7 +357,6 @@ class Mission:
                     self.latencies.append(now - capture)
             except (LinkError, OSError) as exc:
                 self.event("send_failed", str(exc))
-        self._measure(state, truth)
         self._act(outcome.command)
 
     def _act(self, command: str | None) -> None:
@@ -385,35 +379,20 @@ class Mission:
         except (LinkError, LockstepError) as exc:
             self.event("command_failed", str(exc))
 
-    def _measure(self, state, truth) -> None:
-        if truth is None or not hasattr(truth, "target_ned"):
-            return
-        target = np.asarray(truth.target_ned)
-        distance = float(np.hypot(*(state.position_ned[:2] - target)))
-        self.distance_errors.append(distance - self.cfg.follow.standoff_m)
-        self.height_errors.append(-float(state.position_ned[2]) - self.cfg.follow.height_m)
-
     # -- report ------------------------------------------------------------------------------
     def report(self) -> dict:
-        def stats(values: list[float]) -> dict:
-            arr = np.asarray(values, dtype=float)
-            if arr.size == 0:
-                return {"mean": None, "rms": None, "n": 0}
-            return {"mean": float(arr.mean()), "rms": float(math.sqrt((arr ** 2).mean())), "n": int(arr.size)}
-
+        """What the flight did; the observer's measurements (truth-based) where there is one."""
         times = np.asarray(self.setpoint_times)
         rate = float((len(times) - 1) / (times[-1] - times[0])) if len(times) > 1 else 0.0
         lat = np.asarray(self.latencies) * 1e3
         t0 = self.t0
+        scored = self.observer.report() if self.observer is not None else {}
         return {
             "end_state": self.end_state,
             "phase_reached": self.phase,
             "frames": self.frames,
             "frames_not_found": self.frames_not_found,
-            "in_view_fraction": float(np.mean(self.in_view)) if self.in_view else None,
-            "distance_error_m": stats(self.distance_errors),
-            "height_error_m": stats(self.height_errors),
-            "tracker_iou_mean": float(np.mean(self.ious)) if self.ious else None,
+            **scored,
             "setpoint_rate_hz": rate,
             "setpoints_sent": int(len(times)),
             "setpoint_interval_ms": _interval_stats(times),

@@ -15,9 +15,7 @@ replay answers "what would this tracker have commanded here", not "where would i
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -29,11 +27,12 @@ from . import topics
 from .control import FollowConfig
 from .filter import FilterConfig
 from .geometry import CameraModel
-from .mission import TruthTracker
 from .pipeline import FollowPipeline, Pose, TickInputs, setpoint_to_list
 from .recording import RecordingError
 from .recording_reader import Recording
 from .safety import SafetyConfig
+from .truth_score import TruthScore, truth_from_record
+from .truth_tracker import TruthTracker
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +68,7 @@ class ReplayResult:
     report: dict
     frames: list[FrameRow] = field(default_factory=list)
     ticks: list[TickRow] = field(default_factory=list)
+    score: TruthScore | None = None  # the replayed boxes and ticks against the recorded truth
 
 
 def build_pipeline(config: dict) -> FollowPipeline:
@@ -82,12 +82,6 @@ def build_pipeline(config: dict) -> FollowPipeline:
                               SafetyConfig(**mission["safety"]), FilterConfig(**filter_cfg))
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordingError(f"the recording's run config cannot rebuild the pipeline: {exc}") from None
-
-
-def _truth_box(truth: dict | None) -> tuple | None:
-    if truth is None or truth.get("box") is None:
-        return None
-    return tuple(float(v) for v in truth["box"])
 
 
 def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True) -> ReplayResult:
@@ -104,10 +98,12 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
     result = ReplayResult({})
     diffs: list[float] = []
     mismatches = commands_differ = missing = 0
-    ious: list[float] = []
     recorded_ious: list[float] = []
     tracker_ready = False
     truth_tracker = TruthTracker()
+    follow = recording.config.get("mission", {}).get("follow", {})
+    # the flight's own scoring, fed the recorded truth in the recorded order
+    result.score = scoring = TruthScore(follow.get("standoff_m", 0.0), follow.get("height_m", 0.0))
     guidable = isinstance(tracker, SearchGuidedTracker)  # as the mission decides it
     for ev in tqdm(recording.events, desc="replay", unit="event", disable=not progress, dynamic_ncols=True):
         topic = ev["topic"]
@@ -125,16 +121,15 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
             pipeline.activate(ev["velocity_ned"])
         elif topic == topics.MEASUREMENT:
             index = int(ev["frame_index"])
-            truth = recording.truth.get(index)
-            truth_box = _truth_box(truth)
+            truth = truth_from_record(recording.truth.get(index))
+            truth_box = truth.box if truth is not None else None
             recorded_box = tuple(ev["box"]) if ev["box"] is not None else None
             # recordings from before `found` existed fused every valid box as a sighting
             raw, score, valid, found = recorded_box, float(ev["score"]), bool(ev["valid"]), bool(ev.get("found", True))
             if not ev["initial"]:
                 if mode == TRUTH:  # the same rule as the flight's --tracker truth
-                    raw, score = truth_tracker.update_from_truth(
-                        None if truth is None else SimpleNamespace(box=truth_box, visibility=truth["visibility"]))
-                    valid = found = raw is not None
+                    out = truth_tracker.from_truth(truth)
+                    raw, score, valid, found = out.box, out.score, out.valid, out.found
                 elif mode == "rerun":
                     image = recording.image(index)
                     if image is None or not tracker_ready:
@@ -145,11 +140,11 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
                         out = tracker.update(image) if hint is None else tracker.update_near(image, hint)
                         raw, score, valid, found = (tuple(float(v) for v in out.box), float(out.score),
                                                     bool(out.valid), bool(out.found))
-                if truth_box is not None:
-                    if raw is not None:
-                        ious.append(iou(raw, truth_box))
-                    if recorded_box is not None:
-                        recorded_ious.append(iou(recorded_box, truth_box))
+                if truth_box is not None and recorded_box is not None:
+                    recorded_ious.append(iou(recorded_box, truth_box))
+            elif mode == TRUTH:
+                truth_tracker.init(None, tuple(ev["box"]))
+            scoring.frame(truth, raw, initial=bool(ev["initial"]))
             box = raw if valid else None
             pipeline.measure(float(ev["capture_time"]), box, score, Pose.from_dict(ev["pose"]), found=found)
             bf = pipeline.box_filter
@@ -166,19 +161,17 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
                 diffs.append(max(abs(a - b) for a, b in zip(mine, theirs)))
             if out.command != ev["command"]:
                 commands_differ += 1
+            scoring.tick(inputs.now, inputs.position_ned)
             result.ticks.append(TickRow(inputs.now, inputs.position_ned, mine, theirs, out.target_estimate, out.action))
     if missing:
         log.warning("%d frames had no stored image: the rerun tracker skipped them", missing)
-    result.report = _report(recording, mode, tracker, result, diffs, mismatches, commands_differ, missing, ious,
+    result.report = _report(recording, mode, tracker, result, diffs, mismatches, commands_differ, missing,
                             recorded_ious)
     return result
 
 
 def _report(recording: Recording, mode: str, tracker: Any, result: ReplayResult, diffs: list[float],
-            mismatches: int, commands_differ: int, missing: int, ious: list[float],
-            recorded_ious: list[float]) -> dict:
-    truth = [recording.truth.get(f.frame_index) for f in result.frames]
-    in_view = [bool(t["in_view"]) for t in truth if t is not None]
+            mismatches: int, commands_differ: int, missing: int, recorded_ious: list[float]) -> dict:
     return {
         "recording": str(recording.path),
         "complete": recording.complete,
@@ -195,26 +188,15 @@ def _report(recording: Recording, mode: str, tracker: Any, result: ReplayResult,
         "setpoint_sent_mismatches": mismatches,
         "commands_differ": commands_differ,
         "exact": mismatches == 0 and commands_differ == 0 and (max(diffs) if diffs else 0.0) == 0.0,
-        "tracker_iou_mean": float(np.mean(ious)) if ious else None,
+        **result.score.report(),  # in view, tracker IoU, distance and height errors, as the flight scored them
         "recorded_tracker_iou_mean": float(np.mean(recorded_ious)) if recorded_ious else None,
-        "in_view_fraction": float(np.mean(in_view)) if in_view else None,
         "safety_events": len(recording.safety),
     }
 
 
 def distance_errors(recording: Recording, result: ReplayResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t, horizontal distance - standoff, height error) per tick, against the nearest truth."""
-    truth = sorted((t["capture_time"], t["target_ned"]) for t in recording.truth.values() if t.get("target_ned"))
-    follow = recording.config["mission"]["follow"]
-    if not truth or not result.ticks:
+    """(t, horizontal distance - standoff, height error) per tick with truth, as the flight scored them."""
+    score = result.score
+    if score is None:
         return np.zeros(0), np.zeros(0), np.zeros(0)
-    times = np.array([c for c, _ in truth])
-    targets = np.array([p for _, p in truth], dtype=float)
-    ts, dist, height = [], [], []
-    for row in result.ticks:
-        k = int(np.clip(np.searchsorted(times, row.t), 0, len(times) - 1))
-        n, e, d = row.position_ned
-        ts.append(row.t)
-        dist.append(math.hypot(n - targets[k][0], e - targets[k][1]) - follow["standoff_m"])
-        height.append(-d - follow["height_m"])
-    return np.array(ts), np.array(dist), np.array(height)
+    return np.array(score.tick_times), np.array(score.distance_errors), np.array(score.height_errors)

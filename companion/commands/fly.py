@@ -107,9 +107,7 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
         extra += ["--lockstep"]
     if args.sim_boot_time is not None:
         extra += ["--boot-time", str(args.sim_boot_time)]
-    # TCP servers (ArduPilot) must be listening before we connect
-    proc = start_simulator(args.autopilot, sim_urls, extra, log_level="WARNING",
-                           settle_s=0.5 if args.autopilot == "px4" else 1.5)
+    proc = start_simulator(args.autopilot, sim_urls, extra, log_level="WARNING")  # returns once it listens
     return proc, client_urls[0], client_urls[1]
 
 
@@ -144,7 +142,7 @@ def runtime_config(args: argparse.Namespace) -> "RuntimeConfig":
 
 
 def _tracker(args: argparse.Namespace):
-    from companion.mission import TruthTracker
+    from companion.truth_tracker import TruthTracker
     from tracker.factory import create_tracker
     from tracker.runtime import SpikingTracker, describe_runtime
 
@@ -202,6 +200,7 @@ def run(args: argparse.Namespace) -> int:
     from companion.geometry import CameraModel
     from companion.mission import Mission, MissionConfig
     from companion.sources import FolderSource, SimulatedCamera, VideoSource
+    from companion.truth_score import TruthScore
     from companion.vehicle.mavsdk_link import MavsdkLink
     from companion.vehicle.pymavlink_link import PymavlinkLink
 
@@ -228,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
                         filter=filter_cfg,
                         ready_timeout_s=180.0)
     sim_proc = None
-    source = link = recorder = tap = mission = None
+    source = link = recorder = tap = mission = observer = None
     world_cfg = None
     recording_stats = None
     try:
@@ -270,7 +269,10 @@ def run(args: argparse.Namespace) -> int:
             from companion.gcs import GroundStationInterface
 
             gcs = GroundStationInterface(link, camera.width, camera.height)
-        mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder, clock=clock)
+        # scored against the simulator's truth where there is one; a real camera has none
+        observer = TruthScore(cfg.follow.standoff_m, cfg.follow.height_m) if args.sim else None
+        mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder, clock=clock,
+                          observer=observer)
         wall_start = time.monotonic()
         report = mission.run()
         wall_s = time.monotonic() - wall_start
@@ -287,6 +289,8 @@ def run(args: argparse.Namespace) -> int:
             from .sim import stop_simulator
 
             stop_simulator(sim_proc)
+    if observer is None:
+        report.update(TruthScore.empty_report())  # the same keys, nothing measured
     report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
                   simulated=bool(args.sim), seed=args.seed, torch_threads=threads, lockstep=bool(args.lockstep),
                   sim_latency_ms=lockstep_latency_ms(args) if args.lockstep else None,
