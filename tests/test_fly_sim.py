@@ -3,70 +3,97 @@
 The simulator runs as its own process with three links (companion, camera bridge, ground
 station); the mission runs here. The simulator's true box is the tracker unless a test says
 otherwise, so control is judged apart from tracking.
+
+The flights run in lockstep (the simulator advances only with the companion, tracking charged
+5 ms a frame), so each one is the same on a fast idle machine and a slow busy one, and faults
+are injected at a moment of simulated time by a thread that takes part in lockstep. The one
+flight that measures a wall-clock reaction (detecting a dead simulator) runs in real time and
+is marked `realtime`.
 """
 
 import math
-import threading
 import time
 
-import numpy as np
 import pytest
 
+from companion.clock import LockstepClock, MonotonicClock
 from companion.commands.sim import loopback_links
 from companion.control import FollowConfig
 from companion.geometry import CameraModel
-from companion.mission import Mission, MissionConfig, TruthTracker
+from companion.mission import Mission, MissionConfig
 from companion.safety import SafetyConfig
 from companion.sources import SimulatedCamera
+from companion.truth_score import TruthScore
+from companion.truth_tracker import TruthTracker
 from companion.vehicle.pymavlink_link import PymavlinkLink
 from sim_bridge.bridge import SimCameraBridge
 from sim_bridge.camera import CameraConfig
 from sim_bridge.world import World, WorldConfig
 from tests.sim_helpers import Client, simulator
+from tracker.base import TrackResult
+from tracker.threads import default_threads
 
 pytestmark = pytest.mark.slow
 HEIGHT = DISTANCE = 10.0
 BOOT = {"px4": 2.0, "ardupilot": 4.0}
 
 
+def wait_sim(clock, predicate, timeout_s: float, what: str, step_s: float = 0.05):
+    """Poll `predicate` every `step_s` of the mission's clock (simulated time in lockstep) until it
+    holds; `timeout_s` is in the same time, and a wall-clock guard catches a clock that stopped."""
+    end, wall_end = clock.now() + timeout_s, time.monotonic() + 120.0
+    while clock.now() < end and time.monotonic() < wall_end:
+        value = predicate()
+        if value:
+            return value
+        clock.sleep(step_s)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
 def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, fault=None, fault_after=6.0,
-        end_action="hold", world_kw=None, link_cls=PymavlinkLink):
+        end_action="hold", world_kw=None, link_cls=PymavlinkLink, lockstep=True):
     sim_urls, urls = loopback_links(autopilot, 3)  # companion, camera bridge, ground station
-    extra = ["--boot-time", str(BOOT[autopilot])]
+    extra = ["--boot-time", str(BOOT[autopilot])] + (["--lockstep"] if lockstep else [])
     for url in sim_urls[1:]:
         extra += ["--mavlink", url]
+    clock = LockstepClock(step_ms=10, latency_s=0.005) if lockstep else MonotonicClock()
     result = {}
     with simulator(autopilot, sim_urls[0], tmp_path / "sim.log", *extra, killed_by_test=fault is _kill) as proc:
-        if autopilot == "ardupilot":
-            time.sleep(0.8)
         world = World.build(WorldConfig(seed=3, start_ne=(DISTANCE, 0.0), start_delay_s=BOOT[autopilot] + 12.0,
                                         cruise_speed=3.0, **(world_kw or {})))
         cam = CameraConfig()
-        source = SimulatedCamera(SimCameraBridge(urls[1], world, cam))
-        link = link_cls(urls[0], autopilot)
+        # the true box needs no image unless a tracker looks at it
+        images = tracker is not None and not isinstance(tracker, TruthTracker)
+        source = SimulatedCamera(SimCameraBridge(urls[1], world, cam, clock=clock, images=images), clock=clock)
+        link = link_cls(urls[0], autopilot, clock=clock)
         gcs = Client(urls[2], sysid=255)
         cfg = MissionConfig(seconds=seconds, end_action=end_action, follow=FollowConfig(standoff_m=DISTANCE,
                                                                                         height_m=HEIGHT),
                             safety=safety or SafetyConfig(), ready_timeout_s=60)
-        mission = Mission(link, source, tracker or TruthTracker(), CameraModel(cam.width, cam.height, cam.hfov_deg,
-                                                                              cam.mount_pitch_deg), cfg)
+        tracker = tracker or TruthTracker()
+        if isinstance(tracker, _Blind):
+            tracker.clock = clock  # it stalls in the mission's time
+        mission = Mission(link, source, tracker, CameraModel(cam.width, cam.height, cam.hfov_deg,
+                                                             cam.mount_pitch_deg), cfg, clock=clock,
+                          observer=TruthScore(DISTANCE, HEIGHT))
 
         def inject():
-            while mission.phase != "follow" and not mission.stop.is_set():
-                time.sleep(0.05)
-            time.sleep(fault_after)
-            result["fault_time"] = time.monotonic() - mission.t0
-            fault(proc=proc, mission=mission, source=source, gcs=gcs, link=link)
+            wait_sim(clock, lambda: mission.phase == "follow" or mission.stop.is_set(), 120.0, "the follow phase")
+            clock.sleep(fault_after)
+            if mission.stop.is_set():
+                return
+            result["fault_time"] = mission.t()
+            fault(proc=proc, mission=mission, source=source, gcs=gcs, link=link, clock=clock)
 
         if fault:
-            threading.Thread(target=inject, daemon=True).start()
+            clock.start_thread(inject, name="fault")
         try:
             result["report"] = mission.run()
             result["gcs"] = gcs
             if proc.poll() is None:  # the mode as it is now, after the mission (unless the test killed it)
                 gcs.autopilot_heartbeat = None
-                result["mode_after"] = gcs.wait_until(lambda: gcs.latest("HEARTBEAT"), timeout=5,
-                                                      what="autopilot heartbeat")
+                with clock.participant():  # let the simulator run on for a fresh heartbeat
+                    result["mode_after"] = wait_sim(clock, lambda: gcs.latest("HEARTBEAT"), 5.0, "autopilot heartbeat")
             if fault and "after" in fault.__dict__:
                 fault.after(gcs=gcs, link=link)
         finally:
@@ -105,7 +132,20 @@ def test_truth_tracker_follows_through_mavsdk(tmp_path, autopilot):
     assert r["setpoint_rate_hz"] >= 19.0
 
 
-def test_spiking_tracker_drives_the_mission(tmp_path):
+@pytest.fixture
+def one_torch_thread():
+    """The tracker's torch threads as `statrack fly` sets them on 2 cores (one less than the
+    cores): two OpenMP threads beside the simulator process spin against it, and a lockstep
+    flight, which waits on the simulator every step, slows many times over."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(default_threads())
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_spiking_tracker_drives_the_mission(tmp_path, one_torch_thread):
     from tracker.factory import create_tracker
 
     r = fly(tmp_path, "px4", seconds=10.0, tracker=create_tracker("statrack_tiny"),
@@ -124,7 +164,6 @@ def test_operator_takeover_releases_for_good(tmp_path):
     assert r["end_state"] == "released to the operator" and "takeover" in kinds(r)
     takeover = next(e for e in r["safety_events"] if e["kind"] == "takeover")
     assert takeover["t"] - res["fault_time"] < 1.5
-    gcs = res["gcs"]
     assert (res["mode_after"].custom_mode >> 16) & 0xFF == 3, "the companion must not take control back"
 
 
@@ -132,8 +171,10 @@ def _kill(proc, **_):
     proc.kill()
 
 
+@pytest.mark.realtime
 def test_autopilot_link_loss_is_detected_within_2s(tmp_path):
-    res = fly(tmp_path, "px4", seconds=10.0, fault=_kill)
+    # real time: in lockstep a dead simulator stops the clock itself (a LockstepError)
+    res = fly(tmp_path, "px4", seconds=10.0, fault=_kill, lockstep=False)
     lost = [e for e in res["report"]["safety_events"] if e["kind"] == "link_lost"]
     assert lost and lost[0]["t"] - res["fault_time"] <= 2.6
 
@@ -155,16 +196,17 @@ class _Blind(TruthTracker):
     """Sees the target, then (occluded, NaN or stalled) stops delivering usable boxes."""
 
     def __init__(self, mode):
-        self.mode, self.blind = mode, False
+        super().__init__()
+        self.mode, self.blind, self.clock = mode, False, None
 
-    def update_from_truth(self, truth):
+    def update_frame(self, frame):
         if not self.blind:
-            return super().update_from_truth(truth)
+            return super().update_frame(frame)
         if self.mode == "nan":
-            return (math.nan, math.nan, math.inf, 5.0), 1.0
+            return TrackResult((math.nan, math.nan, math.inf, 5.0), 1.0, valid=True, found=True)
         if self.mode == "stall":
-            time.sleep(1.5)
-        return None, 0.0
+            self.clock.sleep(1.5)  # 1.5 s of the mission's time on one frame
+        return TrackResult((0.0, 0.0, 0.0, 0.0), 0.0, valid=False, found=False)
 
 
 def _blind(mission, **_):
@@ -200,22 +242,26 @@ def test_crossing_the_geofence_returns_home(tmp_path):
     assert "geofence" in kinds(r) and r["end_state"] == "returning", r["safety_events"]
 
 
-def _ground_station_session(gcs, **_):
+def _ground_station_session(gcs, clock, **_):
     """A ground station asks for the camera's capabilities, watches the status, then stops tracking.
 
     Like a real ground station it repeats an unanswered request: the first one can be lost while
     the simulator has not yet heard from the companion on its link, so it has nowhere to route it.
-    Each wait has a deadline; none is a fixed sleep.
+    Each wait polls on the mission's clock with a deadline; none is a fixed sleep.
     """
-    gcs.wait_heartbeat()  # a udpin endpoint can only answer once it has heard from the autopilot
-    info = None
-    deadline = time.monotonic() + 20.0
-    while info is None and time.monotonic() < deadline:
+    def ask():
         gcs.conn.mav.command_long_send(1, 191, 512, 0, 259, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE(CAMERA_INFORMATION)
-        info = gcs.conn.recv_match(type="CAMERA_INFORMATION", blocking=True, timeout=1.0)
-    _ground_station_session.info = info
-    status = gcs.conn.recv_match(type="CAMERA_TRACKING_IMAGE_STATUS", blocking=True, timeout=10.0)
-    _ground_station_session.status = status
+        return False
+
+    def answered(kind):
+        gcs.pump()
+        return gcs.conn.messages.get(kind)
+
+    ask()
+    _ground_station_session.info = wait_sim(clock, lambda: answered("CAMERA_INFORMATION") or ask(), 20.0,
+                                            "CAMERA_INFORMATION", step_s=0.5)
+    _ground_station_session.status = wait_sim(clock, lambda: answered("CAMERA_TRACKING_IMAGE_STATUS"), 10.0,
+                                              "CAMERA_TRACKING_IMAGE_STATUS")
     gcs.conn.mav.command_long_send(1, 191, 2010, 0, 0, 0, 0, 0, 0, 0, 0)  # MAV_CMD_CAMERA_STOP_TRACKING
 
 
