@@ -28,6 +28,7 @@ import select
 import signal
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -565,8 +566,12 @@ class VehicleSimulator:
                                              0x5354415452414B00 + self.cfg.seed)
 
 
-def main(config: SimConfig) -> int:
+def main(config: SimConfig, ready_file: str | None = None) -> int:
+    """Run the simulator until SIGTERM/SIGINT. `ready_file`: written once every link is open
+    (servers listening), so a parent process can wait for that instead of sleeping."""
     sim = VehicleSimulator(config)
+    if ready_file:
+        Path(ready_file).write_text(f"{os.getpid()}\n")
     signal.signal(signal.SIGTERM, sim.stop)
     signal.signal(signal.SIGINT, sim.stop)
     sim.run()

@@ -42,7 +42,10 @@ def test_video_file_gives_rgb_frames_newest_first_and_ends(tmp_path):
 def test_missing_source_is_retried_with_back_off(tmp_path):
     src = VideoSource(str(tmp_path / "camera_not_there.avi"), backoff_s=(0.05, 0.2))
     try:
-        time.sleep(0.8)
+        deadline = time.monotonic() + 10.0
+        while src.failures < 3 and time.monotonic() < deadline:  # back-off 0.05, 0.1, 0.2 s
+            assert src.read() is None
+            time.sleep(0.02)
         assert src.read() is None and src.failures >= 3
     finally:
         src.close()

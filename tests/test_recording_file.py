@@ -96,7 +96,15 @@ def test_a_killed_run_leaves_a_readable_file(tmp_path):
     path = tmp_path / "killed.mcap"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "ready"
-    time.sleep(1.5)
+    deadline = time.monotonic() + 60.0
+    while True:  # until the file on disk holds more than the first 50 events (flushed every 0.2 s)
+        try:
+            if len(read_recording(path).of(TICK)) > 50:
+                break
+        except RecordingError:
+            pass  # not even a first chunk yet
+        assert time.monotonic() < deadline, "the writer flushed nothing"
+        time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=10)
     back = read_recording(path)

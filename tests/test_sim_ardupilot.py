@@ -19,7 +19,6 @@ def ardupilot(tmp_path):
     port = free_port(socket.SOCK_STREAM)
     with simulator("ardupilot", f"tcpin:127.0.0.1:{port}", tmp_path / "sim.log", "--speed", str(SPEED),
                    "--boot-time", str(BOOT)):
-        time.sleep(0.5)
         client = Client(f"tcp:127.0.0.1:{port}")
         try:
             yield client

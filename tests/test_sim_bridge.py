@@ -39,7 +39,6 @@ def test_bridge_follows_the_vehicle_pose_and_clock(tmp_path):
 def test_bridge_requests_streams_from_ardupilot(tmp_path):
     port = free_port(socket.SOCK_STREAM)
     with simulator("ardupilot", f"tcpin:127.0.0.1:{port}", tmp_path / "sim.log", "--speed", "4", "--boot-time", "4"):
-        time.sleep(0.5)
         bridge = SimCameraBridge(f"tcp:127.0.0.1:{port}", World.build(WorldConfig(seed=1, trees=0)),
                                  CameraConfig(width=160, height=120))
         try:

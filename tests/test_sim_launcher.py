@@ -26,7 +26,7 @@ def test_px4_links_are_udp_to_the_client_and_ardupilot_links_tcp_servers():
 def test_a_simulator_that_exits_at_once_is_a_clear_error(tmp_path):
     log = tmp_path / "sim.log"
     with pytest.raises(CommandError, match="exited at once with status 2"):
-        start_simulator("px4", ["udpout:127.0.0.1:1"], ["--speed", "0"], log_path=log, settle_s=8.0)
+        start_simulator("px4", ["udpout:127.0.0.1:1"], ["--speed", "0"], log_path=log)
     assert "--speed must be positive" in log.read_text()
 
 

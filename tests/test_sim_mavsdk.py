@@ -60,7 +60,6 @@ def test_mavsdk_flies_the_px4_personality(tmp_path):
 def test_mavsdk_flies_the_ardupilot_personality(tmp_path):
     port = free_port(socket.SOCK_STREAM)
     with simulator("ardupilot", f"tcpin:127.0.0.1:{port}", tmp_path / "sim.log", "--speed", "2", "--boot-time", "6"):
-        time.sleep(0.5)
         m, tel, act, off = _system(f"tcpout://127.0.0.1:{port}")
         try:
             # ArduPilot streams nothing until asked; MAVSDK's set_rate_* asks with SET_MESSAGE_INTERVAL

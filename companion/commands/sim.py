@@ -6,8 +6,11 @@ from __future__ import annotations
 import argparse
 import logging
 import socket
+import shutil
 import subprocess
 import sys
+import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -37,6 +40,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"simulated seconds until armable (default {describe_boot_times()})")
     p.add_argument("--wind", default="0,0,0", help="wind north,east,down in m/s")
     p.add_argument("--home", help="lat,lon,alt of home (default: the SITL's)")
+    p.add_argument("--ready-file", metavar="PATH",
+                   help="write this file once every link is open (TCP servers listening): for a script or "
+                        "service that starts the simulator and must wait for it")
     p.set_defaults(run=run)
 
 
@@ -63,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
                        lockstep=args.lockstep,
                        boot_time_s=args.boot_time, wind_ned=_floats(args.wind, 3, "--wind"),
                        home=_floats(args.home, 3, "--home") if args.home else None)
-    return main(config)
+    return main(config, ready_file=args.ready_file)
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -85,31 +91,40 @@ def loopback_links(autopilot: str, count: int) -> tuple[list[str], list[str]]:
 
 
 def start_simulator(autopilot: str, urls: Sequence[str], extra: Sequence[str] = (), log_path: Path | None = None,
-                    log_level: str | None = None, settle_s: float = 0.0) -> subprocess.Popen:
-    """`statrack sim` as a child process, with one --mavlink link per URL and `extra` arguments.
+                    log_level: str | None = None, ready_timeout_s: float = 60.0) -> subprocess.Popen:
+    """`statrack sim` as a child process, with one --mavlink link per URL and `extra` arguments,
+    returned once all its links are open (servers listening), so a client may connect at once.
 
-    Its output goes to `log_path` when given (else to ours). `settle_s` waits that long before
-    returning, for servers (tcpin:) to listen before a client connects, and makes a simulator that
-    exits at once a CommandError here rather than a connection timeout later."""
+    Its output goes to `log_path` when given (else to ours). A simulator that exits before it is
+    up is a CommandError with its exit status, not a connection timeout later; one that is not up
+    within `ready_timeout_s` (a slow, busy machine may take seconds to import) is stopped and an
+    error too."""
+    ready = Path(tempfile.mkdtemp(prefix="statrack-sim-")) / "ready"
     cmd = [sys.executable, "-m", "companion.cli"]
     if log_level:
         cmd += ["--log-level", log_level]
     cmd += ["sim", "--autopilot", autopilot]
     for url in urls:
         cmd += ["--mavlink", url]
-    cmd += list(extra)
+    cmd += list(extra) + ["--ready-file", str(ready)]
     if log_path is None:
         proc = subprocess.Popen(cmd)
     else:
         with open(log_path, "w") as out:  # the child keeps its own descriptor
             proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
     log.debug("simulator pid %d: %s", proc.pid, " ".join(cmd))
-    if settle_s > 0:
-        try:
-            code = proc.wait(timeout=settle_s)
-        except subprocess.TimeoutExpired:
-            return proc  # still running: the normal case
-        raise CommandError(f"the simulator exited at once with status {code}")
+    try:
+        deadline = time.monotonic() + ready_timeout_s
+        while not ready.exists():
+            code = proc.poll()
+            if code is not None:
+                raise CommandError(f"the simulator exited at once with status {code}")
+            if time.monotonic() > deadline:
+                stop_simulator(proc)
+                raise CommandError(f"the simulator did not open its links within {ready_timeout_s:.0f} s")
+            time.sleep(0.02)  # polled: start-up takes from a fraction of a second to several on a busy machine
+    finally:
+        shutil.rmtree(ready.parent, ignore_errors=True)
     return proc
 
 
