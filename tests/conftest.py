@@ -8,7 +8,12 @@ import torch
 
 from tracker.bench import excite_batchnorm as randomize_batchnorm  # noqa: F401  (shared with the benchmark)
 
-torch.set_num_threads(min(2, torch.get_num_threads()))
+from tracker.threads import default_threads  # noqa: E402
+
+# The product's rule (one thread less than the cores, at least one): tests start simulator and
+# companion processes beside this one, and two OpenMP threads spinning beside them on two cores
+# make a flight or a replay many times slower.
+torch.set_num_threads(min(default_threads(), torch.get_num_threads()))
 
 
 @pytest.fixture
