@@ -66,7 +66,9 @@ def test_recorded_outputs_reproduce_the_setpoints_exactly(flight):
     assert r["ticks"] > 60 and r["setpoints_compared"] > 60
     assert r["setpoint_max_abs_diff"] == 0.0 and r["setpoint_sent_mismatches"] == 0 and r["commands_differ"] == 0
     assert r["exact"]
-    assert r["tracker_iou_mean"] == pytest.approx(flight["fly_report"]["tracker_iou_mean"], abs=1e-12)
+    # the flight and its replay score with one observer, fed the same frames and ticks in order
+    for key in ("tracker_iou_mean", "in_view_fraction", "distance_error_m", "height_error_m"):
+        assert r[key] == flight["fly_report"][key], key
 
 
 def test_rerunning_the_same_checkpoint_reproduces_within_float_tolerance(flight):
