@@ -22,19 +22,9 @@ import numpy as np
 
 from ..clock import LockstepClock, MonotonicClock
 from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude
+from .urls import parse_mavlink_url
 
 log = logging.getLogger(__name__)
-
-
-def mavsdk_url(url: str) -> str:
-    """pymavlink-style URLs (udpin:H:P, udpout:H:P, tcp:H:P, tcpin:H:P) to MAVSDK's (udpin://H:P, tcpout://H:P)."""
-    if "://" in url:
-        return url
-    scheme, _, rest = url.partition(":")
-    mapping = {"udpin": "udpin", "udpout": "udpout", "udp": "udpin", "tcp": "tcpout", "tcpin": "tcpin"}
-    if scheme not in mapping or not rest:
-        raise LinkError(f"cannot translate {url!r} to a MAVSDK connection URL")
-    return f"{mapping[scheme]}://{rest}"
 
 
 class MavsdkLink:
@@ -48,7 +38,7 @@ class MavsdkLink:
             raise LinkError(f"the mavsdk package cannot be imported: {exc}") from None
         if autopilot not in ("px4", "ardupilot"):
             raise LinkError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
-        self.url, self.autopilot = mavsdk_url(url), autopilot
+        self.url, self.autopilot = parse_mavlink_url(url).mavsdk, autopilot  # either spelling
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
         result = self._mavsdk.add_any_connection(self.url)
         if int(result) != 0:
@@ -71,6 +61,8 @@ class MavsdkLink:
         from mavsdk.plugins.offboard import Offboard
         from mavsdk.plugins.telemetry import Telemetry
 
+        if self._thread is not None:  # connected already (the pre-flight checks connect first)
+            return self.snapshot()
         system = self._mavsdk.first_autopilot(timeout)
         if system is None:
             raise LinkError(f"MAVSDK found no autopilot on {self.url} within {timeout:.0f} s")

@@ -30,6 +30,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from ..clock import LockstepClock, MonotonicClock  # noqa: E402
 from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude  # noqa: E402
+from .urls import parse_mavlink_url  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -51,15 +52,17 @@ class PymavlinkLink:
                  clock: MonotonicClock | LockstepClock | None = None) -> None:
         if autopilot not in ("px4", "ardupilot"):
             raise LinkError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
-        self.url, self.autopilot = url, autopilot
+        parsed = parse_mavlink_url(url)  # either spelling; a bad URL fails here, before anything opens
+        self.url, self.autopilot = parsed.pymavlink, autopilot
         self.target = (target_system, 1)
         self.source_component = source_component
         self.telemetry_hz = telemetry_hz
         try:
             # tcp: an autopilot (SITL, or the simulator fly --sim has just started) may still be
             # coming up: keep trying for TCP_CONNECT_RETRIES seconds, not pymavlink's 3
-            self.conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
-                                                   retries=TCP_CONNECT_RETRIES)
+            self.conn = mavutil.mavlink_connection(self.url, source_system=source_system,
+                                                   source_component=source_component, retries=TCP_CONNECT_RETRIES,
+                                                   baud=parsed.baud or 57600)
         except Exception as exc:  # pymavlink raises many types for bad URLs / refused sockets
             raise LinkError(f"cannot open MAVLink connection {url!r}: {exc}") from None
         self.state = VehicleState()
