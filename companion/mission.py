@@ -25,7 +25,7 @@ from .geometry import CameraModel
 from .pipeline import (CMD_HOLD, CMD_LAND, CMD_RELEASE, CMD_RESUME, CMD_RETURN, FollowPipeline, Pose, TickInputs,
                        setpoint_to_list)
 from .safety import HOLD, LAND, RETURN, SafetyConfig, SafetyEvent
-from .sources import Frame, FrameSource
+from .sources import Frame, FrameSource, source_ended
 from .topics import ACTIVATE, INIT, MEASUREMENT, TICK
 from .vehicle.base import LinkError, VehicleLink
 
@@ -71,6 +71,10 @@ class FlightObserver(Protocol):
     def report(self) -> dict: ...
 
 
+class SourceEnded(LinkError):
+    """The frame source (a file, a folder) ended before there was anything to follow."""
+
+
 class Mission:
     """Runs the phases and the two loops; the pipeline holds all filter and control state.
 
@@ -99,6 +103,7 @@ class Mission:
         self.lock = threading.Lock()  # pipeline state + recording order
         self._seq = 0
         self._events_recorded = 0
+        self._size_reported = False
         self.stop = threading.Event()
         self.end_state = "not started"
         self.t0 = self.clock.now()
@@ -186,6 +191,8 @@ class Mission:
         while self.clock.now() < end:
             frame = self.source.read()
             if frame is None:
+                if source_ended(self.source):
+                    raise SourceEnded("the video source ended before the target was acquired")
                 self.clock.sleep(0.01)
                 continue
             requested = self.gcs.take_requested_box() if self.gcs is not None else None
@@ -216,10 +223,15 @@ class Mission:
     def _follow(self, first: Frame) -> None:
         streamer = self.clock.start_thread(self._setpoint_loop, name="setpoints")
         deadline = self.clock.now() + self.cfg.seconds
+        why = "mission time elapsed"
         try:
             while self.clock.now() < deadline and not self.stop.is_set():
                 frame = self.source.read()
                 if frame is None:
+                    if source_ended(self.source):  # an event, not a lost target: the follow is over
+                        why = "the video source ended"
+                        self.event("source_ended", "the video source delivered its last frame")
+                        break
                     self.clock.sleep(0.002)
                     continue
                 if self.gcs is not None and self._ground_station(frame):
@@ -231,7 +243,7 @@ class Mission:
             # the end action below is the last command the vehicle gets
             self.clock.join(streamer, timeout=30.0)
         if self.end_state == "not started":
-            self._finish(self.cfg.end_action, "mission time elapsed")
+            self._finish(self.cfg.end_action, why)
 
     def _ground_station(self, frame: Frame) -> bool:
         """Obey the ground station: a new rectangle re-initialises the tracker; stop ends following."""
@@ -270,6 +282,13 @@ class Mission:
         return Pose.of(self.link.state_at(t) if hasattr(self.link, "state_at") else self.link.snapshot())
 
     def _process(self, frame: Frame) -> None:
+        if frame.image is not None and frame.image.shape[:2] != (self.camera.height, self.camera.width):
+            # a camera that changed its resolution: its boxes would be put in the wrong place on the ground
+            if not self._size_reported:
+                self._size_reported = True
+                self.event("frame_size", f"{frame.image.shape[1]}x{frame.image.shape[0]} frames from a "
+                                         f"{self.camera.width}x{self.camera.height} camera model: frames skipped")
+            return
         self._record_frame(frame)
         hint = None
         if hasattr(self.tracker, "update_frame"):

@@ -3,9 +3,14 @@ seconds), and `read()` returns the newest frame only, never a growing queue: a s
 skips frames instead of falling behind.
 
 - `VideoSource`: OpenCV VideoCapture (device index, file, RTSP/HTTP URL, GStreamer pipeline);
-  a grabber thread keeps the newest frame; a failing source is reopened with back-off.
-- `FolderSource`: an image folder, in name order.
+  a grabber thread keeps the newest frame; a failing source is reopened with back-off. A file is
+  played at its frame rate (the container's, or the one given) and then ends.
+- `FolderSource`: an image folder, in name order, played at a frame rate on the mission's
+  clock, and then ends.
 - `SimulatedCamera`: the sim_bridge camera, reached only through its FrameSource boundary.
+
+A source that can end (a file, a folder) says so with `ended`: the mission ends its follow then,
+with its configured end action, instead of mistaking the silence for a lost target.
 """
 
 from __future__ import annotations
@@ -21,13 +26,17 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
+from tracker.errors import StatrackError
 from tracker.frame_folders import DatasetLayoutError, frame_folder, image_files, read_rgb
 
 log = logging.getLogger(__name__)
 
 
-class SourceError(RuntimeError):
-    pass
+DEFAULT_FILE_FPS = 30.0  # a video file or folder whose frame rate is not known
+
+
+class SourceError(StatrackError, RuntimeError):
+    """A camera, file or folder that cannot deliver frames (missing, empty, unreadable)."""
 
 
 @dataclass
@@ -46,13 +55,22 @@ class FrameSource(Protocol):
     def close(self) -> None: ...
 
 
+def source_ended(source: object) -> bool:
+    """True once a source that can end (a file, a folder) has delivered its last frame."""
+    return bool(getattr(source, "ended", False))
+
+
 class VideoSource:
     """OpenCV VideoCapture with a grabber thread, newest-frame semantics and reopen back-off."""
 
-    def __init__(self, spec: str | int, backoff_s: tuple[float, float] = (0.5, 8.0), loop_files: bool = False) -> None:
+    def __init__(self, spec: str | int, backoff_s: tuple[float, float] = (0.5, 8.0), loop_files: bool = False,
+                 fps: float | None = None) -> None:
         self.spec = int(spec) if isinstance(spec, str) and spec.isdigit() else spec
         self.backoff = backoff_s
         self.loop_files = loop_files
+        if fps is not None and not (math.isfinite(fps) and fps > 0):
+            raise SourceError(f"the source frame rate must be a positive number, got {fps!r}")
+        self.fps = fps  # a file's playback rate (None: the container's, else DEFAULT_FILE_FPS)
         self._lock = threading.Lock()
         self._latest: Frame | None = None
         self._returned = -1
@@ -84,6 +102,9 @@ class VideoSource:
                     delay = min(delay * 2, self.backoff[1])
                     continue
                 delay = self.backoff[0]
+                if is_file:
+                    period = 1.0 / self._file_fps(cap)
+                    next_due = time.monotonic()
             ok, bgr = cap.read()
             stamp = time.monotonic()
             if not ok or bgr is None or bgr.ndim != 3:
@@ -98,10 +119,17 @@ class VideoSource:
             with self._lock:
                 self._latest = Frame(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), stamp, self._count)
                 self._count += 1
-            if is_file:
-                time.sleep(1.0 / 30.0)  # play files at about real time
+            if is_file:  # played at its frame rate, as the camera that recorded it delivered it
+                next_due += period
+                self._stop.wait(max(0.0, next_due - time.monotonic()))
         if cap is not None:
             cap.release()
+
+    def _file_fps(self, cap: cv2.VideoCapture) -> float:
+        if self.fps is not None:
+            return self.fps
+        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        return fps if math.isfinite(fps) and 0 < fps <= 1000 else DEFAULT_FILE_FPS
 
     def read(self) -> Frame | None:
         with self._lock:
@@ -117,9 +145,12 @@ class VideoSource:
 
 
 class FolderSource:
-    """The images of a folder (or of its img/ subfolder, OTB layout) in name order, one a read."""
+    """The images of a folder (or of its img/ subfolder, OTB layout) in name order, played at
+    `fps` on `clock` (the mission's; the wall clock if None): `read()` returns the newest frame
+    due, skipping those a slow tracker had no time for, as a live camera would, and `ended` turns
+    True once the last frame's time has passed."""
 
-    def __init__(self, folder: str | Path) -> None:
+    def __init__(self, folder: str | Path, fps: float | None = None, clock: Any = None) -> None:
         root = frame_folder(folder)
         if not root.is_dir():
             raise SourceError(f"image folder not found: {root}")
@@ -127,18 +158,40 @@ class FolderSource:
             self.files = image_files(root)
         except DatasetLayoutError as exc:
             raise SourceError(str(exc)) from None
-        self._next = 0
+        if not self.files:
+            raise SourceError(f"image folder {root} holds no images")
+        self.fps = DEFAULT_FILE_FPS if fps is None else float(fps)
+        if not (math.isfinite(self.fps) and self.fps > 0):
+            raise SourceError(f"the source frame rate must be a positive number, got {fps!r}")
+        self.clock = clock
+        self._start: float | None = None
+        self._returned = -1
+        self.ended = False
+
+    def _now(self) -> float:
+        return self.clock.now() if self.clock is not None else time.monotonic()
 
     def read(self) -> Frame | None:
-        while self._next < len(self.files):
-            path = self.files[self._next]
-            self._next += 1
+        now = self._now()
+        if self._start is None:
+            self._start = now  # the first frame is captured at the first read
+        due = min(int((now - self._start) * self.fps + 1e-9), len(self.files))
+        if due <= self._returned:
+            return None
+        if due >= len(self.files):
+            self.ended = True  # the last frame's time has passed
+            if self._returned >= len(self.files) - 1:
+                return None
+            due = len(self.files) - 1
+        while due > self._returned:
+            index, self._returned = due, due
             try:
-                image = read_rgb(path)
+                image = read_rgb(self.files[index])
             except DatasetLayoutError:
-                log.warning("skipping unreadable image %s", path)
+                log.warning("skipping unreadable image %s", self.files[index])
+                due -= 1  # the newest readable one not returned yet
                 continue
-            return Frame(image, time.monotonic(), self._next - 1)
+            return Frame(image, self._start + index / self.fps, index)
         return None
 
     def close(self) -> None:

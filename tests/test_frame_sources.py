@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from companion.clock import LockstepClock
 from companion.sources import FolderSource, SourceError, VideoSource
 
 
@@ -56,9 +57,15 @@ def test_folder_source_skips_unreadable_images_and_reports_empty_folders(tmp_pat
     cv2.imwrite(str(tmp_path / "img" / "0001.jpg"), np.full((10, 12, 3), 200, np.uint8))
     (tmp_path / "img" / "0002.jpg").write_bytes(b"not a jpeg")
     cv2.imwrite(str(tmp_path / "img" / "0003.jpg"), np.full((10, 12, 3), 100, np.uint8))
-    src = FolderSource(tmp_path)
-    frames = [src.read(), src.read(), src.read()]
-    assert [f is not None for f in frames] == [True, True, False] and frames[1].index == 2
+    clock = LockstepClock()  # pure simulated time: one read per frame period
+    src = FolderSource(tmp_path, fps=10.0, clock=clock)
+    frames = []
+    with clock.participant():
+        for _ in range(4):
+            frames.append(src.read())
+            clock.sleep(0.1)
+    assert [f.index if f is not None else None for f in frames] == [0, None, 2, None]  # 0002.jpg skipped
+    assert src.ended
     (tmp_path / "empty").mkdir()
     with pytest.raises(SourceError, match="no images"):
         FolderSource(tmp_path / "empty")
