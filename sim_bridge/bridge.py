@@ -21,7 +21,8 @@ import os
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -36,6 +37,28 @@ log = logging.getLogger(__name__)
 
 class BridgeError(RuntimeError):
     pass
+
+
+class StartWhenUp:
+    """World time for an autopilot that was started apart from the companion (SITL, or
+    `statrack sim` on its own), whose boot clock may have run for minutes: the world stands still
+    at time 0 until the vehicle first climbs `height_m` above where the bridge first saw it, and
+    runs on the autopilot's clock from then on. So the target waits for the vehicle however long
+    its boot, arming and takeoff take."""
+
+    def __init__(self, height_m: float) -> None:
+        self.height_m = float(height_m)
+        self._ground_down: float | None = None
+        self._up_at: float | None = None
+
+    def __call__(self, pose: Pose) -> float:
+        down = float(pose.position_ned[2])
+        if self._ground_down is None:
+            self._ground_down = down
+        if self._up_at is None and self._ground_down - down >= self.height_m:
+            self._up_at = pose.time_s
+            log.info("the vehicle is up at %.1f s on the autopilot's clock: the world starts", pose.time_s)
+        return 0.0 if self._up_at is None else pose.time_s - self._up_at
 
 
 @dataclass
@@ -93,8 +116,11 @@ class SimCameraBridge:
 
     def __init__(self, url: str, world: World | None = None, camera: CameraConfig | None = None,
                  telemetry_hz: float = 50.0, target_system: int = 1, seed: int = 0, clock=None,
-                 images: bool = True) -> None:
+                 images: bool = True, world_time: Callable[[Pose], float] | None = None) -> None:
         self.url = url
+        # the world's time for a pose (None: the autopilot's boot clock itself, as the embedded
+        # simulator started with the companion has it)
+        self.world_time = world_time
         self.world = world or World.build(WorldConfig(seed=seed))
         self.camera = Camera(self.world, camera, seed=seed)
         self.telemetry_hz = telemetry_hz
@@ -194,10 +220,12 @@ class SimCameraBridge:
         if pose is None:
             return None
         pose.gimbal_pitch_deg = self.gimbal_pitch_deg
+        # the world is rendered at its own time; the frame keeps the autopilot's
+        seen = pose if self.world_time is None else replace(pose, time_s=self.world_time(pose))
         captured_at = self.clock.now() if self.clock is not None else time.monotonic()
         if not self.images:
-            return CapturedFrame(None, captured_at, pose.time_s, self.camera.truth(pose), pose)
-        frame: RenderedFrame = self.camera.render(pose)
+            return CapturedFrame(None, captured_at, pose.time_s, self.camera.truth(seen), pose)
+        frame: RenderedFrame = self.camera.render(seen)
         return CapturedFrame(frame.image, captured_at, pose.time_s, frame.truth, pose)
 
     def close(self) -> None:

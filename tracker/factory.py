@@ -73,3 +73,11 @@ def create_tracker(spec: str, checkpoint: str | None = None, runtime: RuntimeCon
         raise TrackerSpecError(f"unknown tracker {spec!r}: use a model ({', '.join(named_configs())}), a model-config "
                                "YAML, a checkpoint file, or opencv-mil")
     return SpikingTracker(build_model(spec), runtime, device)
+
+
+def is_untrained(spec: str, checkpoint: str | None = None) -> bool:
+    """True when `create_tracker(spec, checkpoint)` would build a model with fresh (random)
+    weights: a named model or a model-config YAML without a checkpoint."""
+    if checkpoint or spec == DEMO or spec.startswith("opencv-"):
+        return False
+    return spec in named_configs() or Path(spec).suffix in {".yaml", ".yml"}

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 from tracker.paths import DEFAULT_PATH, DEFAULT_POSTPROCESS, PATHS, POSTPROCESS
 
 from .common import CommandError, parse_box
+from .preflight import SIM_SOURCE, check_box, check_source_spec, check_tracker, is_sim_source, probe_frame
 from .threads import add_threads_argument, apply_threads
 
 if TYPE_CHECKING:
@@ -37,17 +38,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "and its rendered camera; --connect flies SITL or a vehicle.")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--sim", action="store_true", help="start the embedded simulator and camera")
-    where.add_argument("--connect", metavar="URL", help="MAVLink URL of the autopilot (pymavlink form, e.g. "
-                       "udpin:0.0.0.0:14540 for PX4 SITL, tcp:127.0.0.1:5760 for ArduPilot SITL)")
+    where.add_argument("--connect", metavar="URL",
+                       help="MAVLink URL of the autopilot, in MAVSDK's or pymavlink's spelling for either link: "
+                            "udpin://0.0.0.0:14540 (PX4 SITL), tcpout://127.0.0.1:5760 (ArduPilot SITL), "
+                            "serial:///dev/ttyACM0:57600")
     p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
     p.add_argument("--link", choices=["pymavlink", "mavsdk"], default="pymavlink",
                    help="client library for the autopilot link")
-    p.add_argument("--source", help="with --connect: camera index, video file, RTSP/HTTP URL or image folder")
-    p.add_argument("--box", help="initial target box x,y,w,h in the first frame (default in --sim: the "
-                   "simulator's announced target)")
+    p.add_argument("--source", help="with --connect: camera index, video file, RTSP/HTTP URL, image folder, or "
+                                    "sim:URL (the rendered world, seen from the autopilot's pose read on its "
+                                    "second MAVLink port URL; its target is announced, so no --box)")
+    p.add_argument("--source-fps", type=float,
+                   help="frame rate to play a video file or image folder at (default: the file's own, else 30)")
+    p.add_argument("--box", help="initial target box x,y,w,h in the first frame (default in --sim and with "
+                   "--source sim:URL: the simulator's announced target)")
+    cam = p.add_argument_group("camera geometry (--connect with a real camera; --sim renders its own)")
+    cam.add_argument("--camera", metavar="FILE",
+                     help="the camera's intrinsics, distortion and image size: an OpenCV calibration file (the YAML "
+                          "cv2.FileStorage writes after cv2.calibrateCamera) or a ROS camera_info YAML")
+    cam.add_argument("--hfov", type=float, metavar="DEG",
+                     help="instead of --camera: the horizontal field of view of an ideal camera (default 80)")
+    cam.add_argument("--mount-pitch", type=float, metavar="DEG", default=-45.0,
+                     help="the camera's pitch below the horizon, negative down (default -45)")
+    p.add_argument("--allow-untrained", action="store_true",
+                   help="with --connect: fly a spiking tracker with fresh (untrained) weights anyway")
     p.add_argument("--tracker", default="demo",
                    help="demo (the shipped trained model, default), a checkpoint or .onnx file, statrack / statrack_s "
-                        "/ statrack_demo (fresh weights), opencv-mil, or truth (--sim only)")
+                        "/ statrack_demo (fresh weights), opencv-mil, or truth (--sim or --source sim:URL)")
     p.add_argument("--checkpoint", help="weights for the spiking tracker")
     p.add_argument("--path", choices=["auto", *PATHS], default=DEFAULT_PATH,
                    help="spiking tracker compute path; auto = the fastest one that stays exact to the fp32 "
@@ -128,8 +145,9 @@ def make_clock(args: argparse.Namespace):
         if args.sim_latency_ms is not None:
             raise CommandError("--sim-latency-ms needs --lockstep")
         return MonotonicClock()
-    if not args.sim:
-        raise CommandError("--lockstep needs --sim (the embedded simulator, which keeps time with the companion)")
+    if not (args.sim or is_sim_source(args.source)):
+        raise CommandError("--lockstep needs the embedded simulator: --sim, or --connect to `statrack sim --lockstep` "
+                           "with --source sim:URL")
     return LockstepClock(step_ms=LOCKSTEP_STEP_MS, latency_s=lockstep_latency_ms(args) / 1000.0)
 
 
@@ -143,13 +161,18 @@ def runtime_config(args: argparse.Namespace) -> "RuntimeConfig":
 
 def _tracker(args: argparse.Namespace):
     from companion.truth_tracker import TruthTracker
-    from tracker.factory import create_tracker
+    from tracker.factory import create_tracker, is_untrained
     from tracker.runtime import SpikingTracker, describe_runtime
 
     if args.tracker == "truth":
-        if not args.sim:
-            raise CommandError("--tracker truth needs --sim (it uses the simulator's true box)")
+        if not (args.sim or is_sim_source(args.source)):
+            raise CommandError("--tracker truth needs a simulated world: --sim or --source sim:URL")
         return TruthTracker()
+    if args.connect and is_untrained(args.tracker, args.checkpoint):
+        if not args.allow_untrained:
+            raise CommandError(f"--tracker {args.tracker} has no trained weights (give --checkpoint, or use the shipped "
+                               "model: --tracker demo); --allow-untrained flies it anyway")
+        log.warning("flying %s with fresh, untrained weights (--allow-untrained)", args.tracker)
     tracker = create_tracker(args.tracker, args.checkpoint, runtime_config(args))
     if isinstance(tracker, SpikingTracker):
         log.info("spiking tracker %s: %s", tracker.name, describe_runtime(tracker.config))
@@ -187,11 +210,83 @@ def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg, threa
                     "checkpoint": _checkpoint_used(args),
                     "runtime": asdict(runtime) if is_dataclass(runtime) else None,
                     "torch_threads": threads},
-        "autopilot": args.autopilot, "link": args.link, "simulated": bool(args.sim), "seed": args.seed,
+        "autopilot": args.autopilot, "link": args.link, "simulated": bool(args.sim or is_sim_source(args.source)), "seed": args.seed,
         "lockstep": bool(args.lockstep),
         "sim_latency_ms": lockstep_latency_ms(args) if args.lockstep else None,
         "world": asdict(world_cfg) if world_cfg is not None else None,
     }
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """What the command line alone can tell, checked before anything loads or opens."""
+    from companion.vehicle.base import LinkError
+    from companion.vehicle.urls import parse_mavlink_url
+
+    if args.source_fps is not None and not (args.source_fps > 0 and args.source_fps <= 1000):
+        raise CommandError(f"--source-fps must be a positive frame rate, got {args.source_fps:g}")
+    if args.sim or is_sim_source(args.source):
+        if args.camera or args.hfov is not None:
+            raise CommandError("--camera and --hfov describe a real camera: the simulated one has its own")
+    if args.sim:
+        if args.source:
+            raise CommandError("--source is for --connect: --sim renders its own camera")
+        return
+    try:
+        parse_mavlink_url(args.connect)
+        if is_sim_source(args.source):
+            parse_mavlink_url(args.source[len(SIM_SOURCE):])
+    except LinkError as exc:
+        raise CommandError(str(exc)) from None
+    if not args.source:
+        raise CommandError("--connect needs --source: a camera index, video file, stream URL, image folder, "
+                           "or sim:URL for the rendered world")
+    if is_sim_source(args.source):
+        if args.box:
+            raise CommandError("--box is not needed with --source sim:URL: the world announces its target")
+        return
+    if args.camera and args.hfov is not None:
+        raise CommandError("--camera gives the lens: drop --hfov")
+    if args.camera and not Path(args.camera).is_file():
+        raise CommandError(f"--camera {args.camera}: no such calibration file")
+    check_source_spec(args.source)
+    if not args.box:
+        raise CommandError("--connect needs --box x,y,w,h: the target in the camera's first frame")
+    parse_box(args.box)
+
+
+def _real_camera(args: argparse.Namespace, frame_shape: tuple[int, ...]):
+    """The camera model of --camera FILE or --hfov/--mount-pitch, checked against the first frame."""
+    from companion.camera_calibration import camera_from_options, load_camera
+    from companion.geometry import CameraError
+
+    height, width = int(frame_shape[0]), int(frame_shape[1])
+    try:
+        if args.camera:
+            camera = load_camera(args.camera, mount_pitch_deg=args.mount_pitch)
+            camera.check_frame(frame_shape)
+        else:
+            if args.hfov is None:
+                log.warning("no --camera calibration: assuming an ideal %dx%d camera with an 80 degree field of view "
+                            "(ground positions are only as right as that guess)", width, height)
+            camera = camera_from_options(80.0 if args.hfov is None else args.hfov, args.mount_pitch, width, height)
+    except CameraError as exc:
+        raise CommandError(str(exc)) from None
+    log.info("camera %dx%d, focal %.1f px, mount pitch %.0f deg", camera.width, camera.height, camera.focal_x,
+             camera.mount_pitch_deg)
+    return camera
+
+
+def _sim_world(args: argparse.Namespace, boot_s: float, start_when_up: bool):
+    """The simulated world of --sim or --source sim:URL, from --scenario and --seed."""
+    from sim_bridge.world import WorldConfig, demo_world
+
+    if start_when_up:  # another process's autopilot: world time starts once the vehicle is up
+        world_kw = dict(seed=args.seed, start_ne=(args.distance, 0.0), start_delay_s=8.0,
+                        duration_s=args.seconds + 120.0)
+    else:  # the target waits where the camera will look after takeoff, until the vehicle is up
+        world_kw = dict(seed=args.seed, start_ne=(args.distance, 0.0),
+                        start_delay_s=boot_s + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
+    return demo_world(**world_kw) if args.scenario == "demo" else WorldConfig(**world_kw)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -201,12 +296,14 @@ def run(args: argparse.Namespace) -> int:
     from companion.mission import Mission, MissionConfig
     from companion.sources import FolderSource, SimulatedCamera, VideoSource
     from companion.truth_score import TruthScore
+    from companion.vehicle.base import LinkError
     from companion.vehicle.mavsdk_link import MavsdkLink
     from companion.vehicle.pymavlink_link import PymavlinkLink
 
     from companion.recording import Recorder, RecordingConfig
     from companion.tlog import MavlinkTap
 
+    check_arguments(args)
     record_path = _recording_path(args)
     if args.tlog and args.link != "pymavlink":
         raise CommandError("--tlog needs --link pymavlink (MAVSDK keeps its MAVLink traffic to itself)")
@@ -218,11 +315,20 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     clock = make_clock(args)
     threads = apply_threads(args)
+    simulated = bool(args.sim or is_sim_source(args.source))
+    first_image = box = None
+    if not simulated:  # pre-flight: the camera delivers a frame and the box lies inside it
+        first_image = probe_frame(args.source)
+        box = parse_box(args.box)
+        check_box(box, first_image.shape)
+        camera = _real_camera(args, first_image.shape)
     tracker = _tracker(args)
     log.info("tracker: %s (%d torch thread%s)", getattr(tracker, "name", args.tracker), threads,
              "" if threads == 1 else "s")
+    if first_image is not None:  # pre-flight: the tracker loads and runs on that frame
+        check_tracker(tracker, first_image, box)
     cfg = MissionConfig(seconds=args.seconds, takeoff=not args.no_takeoff, end_action=args.end,
-                        initial_box=parse_box(args.box) if args.box else None,
+                        initial_box=box,
                         follow=FollowConfig(standoff_m=args.distance, height_m=args.height),
                         filter=filter_cfg,
                         ready_timeout_s=180.0)
@@ -231,32 +337,42 @@ def run(args: argparse.Namespace) -> int:
     world_cfg = None
     recording_stats = None
     try:
-        if args.sim:
+        if simulated:
             from sim_bridge.boot_times import BOOT_TIME_S
-            from sim_bridge.bridge import SimCameraBridge
+            from sim_bridge.bridge import SimCameraBridge, StartWhenUp
             from sim_bridge.camera import CameraConfig
-            from sim_bridge.world import World, WorldConfig, demo_world
+            from sim_bridge.world import World
 
-            sim_proc, api_url, cam_url = _start_simulator(args)
+            if args.sim:
+                sim_proc, api_url, cam_url = _start_simulator(args)
+            else:
+                api_url, cam_url = args.connect, args.source[len(SIM_SOURCE):]
             cam_cfg = CameraConfig()
             boot = args.sim_boot_time if args.sim_boot_time is not None else BOOT_TIME_S[args.autopilot]
-            # the target waits where the camera will look after takeoff, until the vehicle is up
-            world_kw = dict(seed=args.seed, start_ne=(args.distance, 0.0),
-                            start_delay_s=boot + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
-            world_cfg = demo_world(**world_kw) if args.scenario == "demo" else WorldConfig(**world_kw)
+            world_cfg = _sim_world(args, boot, start_when_up=not args.sim)
             world = World.build(world_cfg)
             # the simulator's true box needs no image unless the run records one
             images = not (args.tracker == "truth" and record_path is None)
-            source = SimulatedCamera(SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed, clock=clock,
-                                                     images=images), clock=clock)
+            world_time = None if args.sim else StartWhenUp(height_m=0.8 * args.height)
+            try:
+                bridge = SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed, clock=clock, images=images,
+                                         world_time=world_time)
+            except Exception as exc:  # pymavlink raises many types for refused sockets
+                raise CommandError(f"--source {args.source or cam_url}: cannot open the simulator's camera link: "
+                                   f"{exc}") from None
+            source = SimulatedCamera(bridge, clock=clock)
             camera = CameraModel(cam_cfg.width, cam_cfg.height, cam_cfg.hfov_deg, cam_cfg.mount_pitch_deg, cam_cfg.gimbal)
         else:
-            if not args.source or not args.box:
-                raise CommandError("--connect needs --source and --box")
             api_url = args.connect
-            source = FolderSource(args.source) if Path(args.source).is_dir() else VideoSource(args.source)
-            camera = CameraModel()
-        link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot, clock=clock)
+            source = (FolderSource(args.source, fps=args.source_fps, clock=clock) if Path(args.source).is_dir()
+                      else VideoSource(args.source, fps=args.source_fps))
+        try:
+            link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot, clock=clock)
+            if not args.sim:  # pre-flight: the autopilot answers before anything is asked of it
+                with clock.participant():  # in lockstep, the simulator's time moves while we wait
+                    link.connect(timeout=30.0)
+        except LinkError as exc:
+            raise CommandError(f"--connect {args.connect}: {exc}") from None
         if record_path is not None:
             recorder = Recorder(record_path, _run_config(args, cfg, camera, tracker, world_cfg, threads), record_cfg,
                                 clock=clock)
@@ -270,7 +386,7 @@ def run(args: argparse.Namespace) -> int:
 
             gcs = GroundStationInterface(link, camera.width, camera.height)
         # scored against the simulator's truth where there is one; a real camera has none
-        observer = TruthScore(cfg.follow.standoff_m, cfg.follow.height_m) if args.sim else None
+        observer = TruthScore(cfg.follow.standoff_m, cfg.follow.height_m) if simulated else None
         mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder, clock=clock,
                           observer=observer)
         wall_start = time.monotonic()
@@ -292,7 +408,7 @@ def run(args: argparse.Namespace) -> int:
     if observer is None:
         report.update(TruthScore.empty_report())  # the same keys, nothing measured
     report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
-                  simulated=bool(args.sim), seed=args.seed, torch_threads=threads, lockstep=bool(args.lockstep),
+                  simulated=simulated, seed=args.seed, torch_threads=threads, lockstep=bool(args.lockstep),
                   sim_latency_ms=lockstep_latency_ms(args) if args.lockstep else None,
                   wall_time_s=round(wall_s, 3), mission_time_s=round(mission.t(), 3))
     outputs = {}
