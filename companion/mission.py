@@ -10,6 +10,7 @@ the safety governor, whatever the tracker's speed. The report measures what user
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, Sequence
@@ -104,6 +105,7 @@ class Mission:
         self._seq = 0
         self._events_recorded = 0
         self._size_reported = False
+        self._status: dict = {}  # the newest score, setpoint and safety action, for a status display
         self.stop = threading.Event()
         self.end_state = "not started"
         self.t0 = self.clock.now()
@@ -171,6 +173,7 @@ class Mission:
                 self.pipeline.activate(velocity)
                 self._record(ACTIVATE, self.clock.now(), {"velocity_ned": velocity})
             self.link.start_follow()
+            self._fresh_measurement(timeout=1.0)
             self._follow(first)
         except (LinkError, LockstepError) as exc:
             self.event("link_error", str(exc))
@@ -206,6 +209,21 @@ class Mission:
             log.info("target acquired at %s", [round(v, 1) for v in box])
             return frame
         raise LinkError("no target to acquire: give --box, or use a simulated source that announces the target")
+
+    def _fresh_measurement(self, timeout: float) -> None:
+        """Track the newest frame before the setpoint stream starts: entering the follow mode takes
+        the autopilot a while (PX4 wants setpoints streaming before OFFBOARD, then the heartbeat must
+        show it), and the measurement from acquisition is then older than the setpoints' time to
+        live. Without a fresh one the follow would begin with a stale-setpoint stop."""
+        end = self.clock.now() + timeout
+        while self.clock.now() < end:
+            frame = self.source.read()
+            if frame is not None:
+                self._process(frame)
+                return
+            if source_ended(self.source):
+                return
+            self.clock.sleep(0.002)
 
     def _initialise(self, frame: Frame, box, origin: str, retarget: bool) -> None:
         """The tracker was (re)initialised on `frame`: the box itself is the first measurement."""
@@ -312,6 +330,7 @@ class Mission:
         """Feed one frame's result to the pipeline and record inputs and outcome (caller holds the lock)."""
         box = tuple(float(v) for v in raw_box) if raw_box is not None else None
         outcome = self.pipeline.measure(frame.capture_time, box if valid else None, float(score), pose, found=found)
+        self._status["score"] = float(score) if not initial else None
         if outcome.ground_accepted:
             self._last_measured_capture = frame.capture_time
         if self.recorder is None:  # the payload below is only for the recording
@@ -358,6 +377,11 @@ class Mission:
         with self.lock:
             outcome = self.pipeline.tick(inputs)
             capture = self._last_measured_capture
+            estimate = outcome.target_estimate
+            self._status.update(
+                setpoint=setpoint_to_list(outcome.setpoint), action=outcome.action,
+                distance_m=None if estimate is None else
+                float(math.hypot(estimate[0] - state.position_ned[0], estimate[1] - state.position_ned[1])))
             self._record(TICK, now, {**inputs.to_dict(), "setpoint": setpoint_to_list(outcome.setpoint),
                                      "action": outcome.action, "command": outcome.command,
                                      "target_estimate": outcome.target_estimate,
@@ -397,6 +421,12 @@ class Mission:
             call()
         except (LinkError, LockstepError) as exc:
             self.event("command_failed", str(exc))
+
+    def status(self) -> dict:
+        """What a status line shows now: phase, frames so far, the newest tracker score, the
+        distance to the target estimate, the newest setpoint and the safety governor's action."""
+        with self.lock:
+            return {"phase": self.phase, "t": self.t(), "frames": self.frames, **self._status}
 
     # -- report ------------------------------------------------------------------------------
     def report(self) -> dict:

@@ -113,7 +113,9 @@ def test_truth_tracker_follows_in_px4(tmp_path):
     assert r["in_view_fraction"] >= 0.98 and r["distance_error_m"]["rms"] < 2.0, r
     assert abs(r["height_error_m"]["mean"]) < 0.5
     assert r["setpoint_rate_hz"] >= 19.0 and r["latency_ms"]["p99"] < 250
-    assert not [k for k in kinds(r) if k not in ("stale",)], r["safety_events"]
+    # entering OFFBOARD takes PX4 the better part of a second: the follow starts from a fresh
+    # measurement, so not even a stale-setpoint stop
+    assert not kinds(r), r["safety_events"]
 
 
 def test_truth_tracker_follows_in_ardupilot(tmp_path):

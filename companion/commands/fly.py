@@ -101,6 +101,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "still sees a delay (default: " + ", ".join(f"{k} {v:g}" for k, v in
                                                                      LOCKSTEP_LATENCY_MS.items()) + " ms)")
     p.add_argument("--report", default="runs/fly/report.json", help="JSON report path")
+    p.add_argument("--quiet", action="store_true",
+                   help="no live status (a line kept up to date in a terminal, else a log line every 5 s)")
     rec = p.add_argument_group("recording (every run records one MCAP file; see README: Recorded flights)")
     rec.add_argument("--record", help="MCAP recording path (default: runs/fly/<UTC time>.mcap)")
     rec.add_argument("--no-record", action="store_true", help="do not record this run")
@@ -295,6 +297,7 @@ def run(args: argparse.Namespace) -> int:
     from companion.geometry import CameraModel
     from companion.mission import Mission, MissionConfig
     from companion.sources import FolderSource, SimulatedCamera, VideoSource
+    from companion.status_line import StatusLine
     from companion.truth_score import TruthScore
     from companion.vehicle.base import LinkError
     from companion.vehicle.mavsdk_link import MavsdkLink
@@ -389,8 +392,13 @@ def run(args: argparse.Namespace) -> int:
         observer = TruthScore(cfg.follow.standoff_m, cfg.follow.height_m) if simulated else None
         mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder, clock=clock,
                           observer=observer)
+        status = None if args.quiet else StatusLine(mission.status).start()
         wall_start = time.monotonic()
-        report = mission.run()
+        try:
+            report = mission.run()
+        finally:
+            if status is not None:
+                status.stop()
         wall_s = time.monotonic() - wall_start
     finally:
         if link is not None:
