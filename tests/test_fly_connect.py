@@ -153,3 +153,36 @@ def test_an_image_folder_plays_at_its_rate_and_its_end_ends_the_follow(tmp_path)
     assert not [k for k in kinds if k.startswith("target_lost")], r["safety_events"]
     assert 20 <= r["frames"] <= 30  # played at 10 frames/s, not as fast as the tracker reads
     assert "no --camera calibration" in proc.stderr  # the assumed geometry is said
+
+
+def test_a_dry_run_flies_on_the_ground_and_sends_nothing_that_moves(autopilot, tmp_path):
+    """Camera, tracker, filters, controller and governor run and are recorded; the simulator's
+    log (the module fixture checks it) shows no arm, mode change or take-off, and the link's own
+    MAVLink log no setpoint."""
+    from pymavlink import mavutil
+
+    folder = tmp_path / "clip"
+    folder.mkdir()
+    rng = np.random.default_rng(8)
+    background = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    for k in range(30):
+        image = background.copy()
+        image[40:70, 40 + k:70 + k] = (20, 200, 240)
+        cv2.imwrite(str(folder / f"{k:04d}.png"), image)
+    report, tlog, plot = tmp_path / "report.json", tmp_path / "link.tlog", tmp_path / "flight.png"
+    proc = statrack("fly", "--connect", autopilot[0], "--dry-run", "--source", str(folder), "--source-fps", "10",
+                    "--box", "40,40,30,30", "--tracker", "opencv-mil", "--seconds", "30", "--record",
+                    str(tmp_path / "flight.mcap"), "--tlog", str(tlog), "--plot", str(plot), "--report", str(report),
+                    timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(report.read_text())
+    assert r["dry_run"] and r["setpoints_on_the_wire"] == 0 and r["setpoints_sent"] > 20, r
+    assert r["frames"] >= 20 and "source_ended" in [e["kind"] for e in r["safety_events"]]
+    assert "dry run: would arm and take off" in proc.stderr and "would stream velocity setpoints" in proc.stderr
+    log = mavutil.mavlink_connection(str(tlog))
+    sent = set()
+    while (msg := log.recv_msg()) is not None:
+        sent.add(msg.get_type())
+    assert "HEARTBEAT" in sent  # the log does hold the link's traffic
+    assert not sent & {"SET_POSITION_TARGET_LOCAL_NED", "SET_MODE"}, sent
+    assert plot.stat().st_size > 10_000

@@ -101,6 +101,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "still sees a delay (default: " + ", ".join(f"{k} {v:g}" for k, v in
                                                                      LOCKSTEP_LATENCY_MS.items()) + " ms)")
     p.add_argument("--report", default="runs/fly/report.json", help="JSON report path")
+    p.add_argument("--dry-run", action="store_true",
+                   help="connect and run camera, tracker, filters, controller and safety governor, record and report "
+                        "as a flight does, but send no arm, mode change or setpoint: to check a camera and a target "
+                        "on the ground (the report and plot show the setpoints that would have been sent)")
     p.add_argument("--quiet", action="store_true",
                    help="no live status (a line kept up to date in a terminal, else a log line every 5 s)")
     rec = p.add_argument_group("recording (every run records one MCAP file; see README: Recorded flights)")
@@ -213,7 +217,7 @@ def _run_config(args: argparse.Namespace, cfg, camera, tracker, world_cfg, threa
                     "runtime": asdict(runtime) if is_dataclass(runtime) else None,
                     "torch_threads": threads},
         "autopilot": args.autopilot, "link": args.link, "simulated": bool(args.sim or is_sim_source(args.source)), "seed": args.seed,
-        "lockstep": bool(args.lockstep),
+        "lockstep": bool(args.lockstep), "dry_run": bool(args.dry_run),
         "sim_latency_ms": lockstep_latency_ms(args) if args.lockstep else None,
         "world": asdict(world_cfg) if world_cfg is not None else None,
     }
@@ -388,6 +392,11 @@ def run(args: argparse.Namespace) -> int:
             from companion.gcs import GroundStationInterface
 
             gcs = GroundStationInterface(link, camera.width, camera.height)
+        if args.dry_run:
+            from companion.dry_run import DryRunLink
+
+            link = DryRunLink(link)
+            log.warning("dry run: nothing that could move the vehicle will be sent")
         # scored against the simulator's truth where there is one; a real camera has none
         observer = TruthScore(cfg.follow.standoff_m, cfg.follow.height_m) if simulated else None
         mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder, clock=clock,
@@ -418,7 +427,9 @@ def run(args: argparse.Namespace) -> int:
     report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
                   simulated=simulated, seed=args.seed, torch_threads=threads, lockstep=bool(args.lockstep),
                   sim_latency_ms=lockstep_latency_ms(args) if args.lockstep else None,
-                  wall_time_s=round(wall_s, 3), mission_time_s=round(mission.t(), 3))
+                  wall_time_s=round(wall_s, 3), mission_time_s=round(mission.t(), 3), dry_run=bool(args.dry_run))
+    if args.dry_run:  # what the counts mean here: computed, kept back
+        report["setpoints_on_the_wire"] = 0
     outputs = {}
     if recording_stats is not None:
         report["recording"] = recording_stats
