@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import threading
 import time
 
-from pymavlink import mavutil
+os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2: the camera-tracking messages do not exist in 1.0
+from pymavlink import mavutil  # noqa: E402
 
 log = logging.getLogger(__name__)
 mav = mavutil.mavlink

@@ -19,6 +19,8 @@ import pytest
 from companion.clock import LockstepClock, MonotonicClock
 from companion.commands.sim import loopback_links
 from companion.control import FollowConfig
+from companion.gcs import GroundStationInterface
+from companion.gcs_link import GroundStationLink
 from companion.geometry import CameraModel
 from companion.mission import Mission, MissionConfig
 from companion.safety import SafetyConfig
@@ -51,8 +53,9 @@ def wait_sim(clock, predicate, timeout_s: float, what: str, step_s: float = 0.05
 
 
 def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, fault=None, fault_after=6.0,
-        end_action="hold", world_kw=None, link_cls=PymavlinkLink, lockstep=True):
-    sim_urls, urls = loopback_links(autopilot, 3)  # companion, camera bridge, ground station
+        end_action="hold", world_kw=None, link_cls=PymavlinkLink, lockstep=True, ground_station=False):
+    # companion, camera bridge, ground station, and the companion's own ground-station connection
+    sim_urls, urls = loopback_links(autopilot, 4)
     extra = ["--boot-time", str(BOOT[autopilot])] + (["--lockstep"] if lockstep else [])
     for url in sim_urls[1:]:
         extra += ["--mavlink", url]
@@ -73,9 +76,13 @@ def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, faul
         tracker = tracker or TruthTracker()
         if isinstance(tracker, _Blind):
             tracker.clock = clock  # it stalls in the mission's time
+        gcs_link = interface = None
+        if ground_station:  # the camera-tracking protocol: on the pymavlink link, else on a connection of its own
+            gcs_link = link if isinstance(link, PymavlinkLink) else GroundStationLink(urls[3], clock)
+            interface = GroundStationInterface(gcs_link, cam.width, cam.height)
         mission = Mission(link, source, tracker, CameraModel(cam.width, cam.height, cam.hfov_deg,
                                                              cam.mount_pitch_deg), cfg, clock=clock,
-                          observer=TruthScore(DISTANCE, HEIGHT))
+                          observer=TruthScore(DISTANCE, HEIGHT), gcs=interface)
 
         def inject():
             wait_sim(clock, lambda: mission.phase == "follow" or mission.stop.is_set(), 120.0, "the follow phase")
@@ -98,6 +105,8 @@ def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, faul
                 fault.after(gcs=gcs, link=link)
         finally:
             gcs.close()
+            if gcs_link is not None and gcs_link is not link:
+                gcs_link.close()
             link.close()
             source.close()
     return result
@@ -267,25 +276,12 @@ def _ground_station_session(gcs, clock, **_):
     gcs.conn.mav.command_long_send(1, 191, 2010, 0, 0, 0, 0, 0, 0, 0, 0)  # MAV_CMD_CAMERA_STOP_TRACKING
 
 
-def test_ground_station_sees_the_camera_and_stops_tracking(tmp_path):
-    from companion.gcs import GroundStationInterface
+@pytest.mark.parametrize("link_cls", ["pymavlink", "mavsdk"])
+def test_ground_station_sees_the_camera_and_stops_tracking(tmp_path, link_cls):
+    from companion.vehicle.mavsdk_link import MavsdkLink
 
-    class WithGcs(PymavlinkLink):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            self.gcs = GroundStationInterface(self, 640, 480)
-
-    # the mission takes its ground-station interface from the link here
-    orig = Mission.__init__
-
-    def init(self, link, *a, **kw):
-        orig(self, link, *a, gcs=getattr(link, "gcs", None), **kw)
-
-    Mission.__init__ = init
-    try:
-        res = fly(tmp_path, "px4", seconds=25.0, fault=_ground_station_session, fault_after=3.0, link_cls=WithGcs)
-    finally:
-        Mission.__init__ = orig
+    res = fly(tmp_path, "px4", seconds=25.0, fault=_ground_station_session, fault_after=3.0, ground_station=True,
+              link_cls=PymavlinkLink if link_cls == "pymavlink" else MavsdkLink)
     info, status = _ground_station_session.info, _ground_station_session.status
     assert info is not None and info.flags & 1536 == 1536, "tracking point and rectangle capabilities"
     assert status is not None and status.tracking_status == 1 and 0 < status.point_x < 1

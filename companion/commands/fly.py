@@ -60,6 +60,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="instead of --camera: the horizontal field of view of an ideal camera (default 80)")
     cam.add_argument("--mount-pitch", type=float, metavar="DEG", default=-45.0,
                      help="the camera's pitch below the horizon, negative down (default -45)")
+    p.add_argument("--gcs", metavar="URL",
+                   help="with --connect --link mavsdk: a second MAVLink connection to the autopilot for the ground "
+                        "station's camera-tracking protocol (MAVSDK keeps its own connection to itself; the pymavlink "
+                        "link carries the protocol)")
     p.add_argument("--allow-untrained", action="store_true",
                    help="with --connect: fly a spiking tracker with fresh (untrained) weights anyway")
     p.add_argument("--tracker", default="demo",
@@ -120,18 +124,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, str]:
+def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, str, str | None]:
     """The simulator process with two links: one for the autopilot client, one for the camera bridge."""
     from .sim import loopback_links, start_simulator
 
-    sim_urls, client_urls = loopback_links(args.autopilot, 2)
+    # the API link, the camera's, and with MAVSDK the ground-station protocol's own
+    sim_urls, client_urls = loopback_links(args.autopilot, 3 if args.link == "mavsdk" else 2)
     extra = ["--seed", str(args.seed)]
     if args.lockstep:
         extra += ["--lockstep"]
     if args.sim_boot_time is not None:
         extra += ["--boot-time", str(args.sim_boot_time)]
     proc = start_simulator(args.autopilot, sim_urls, extra, log_level="WARNING")  # returns once it listens
-    return proc, client_urls[0], client_urls[1]
+    return proc, client_urls[0], client_urls[1], (client_urls[2] if len(client_urls) > 2 else None)
 
 
 def lockstep_latency_ms(args: argparse.Namespace) -> float:
@@ -234,10 +239,14 @@ def check_arguments(args: argparse.Namespace) -> None:
         if args.camera or args.hfov is not None:
             raise CommandError("--camera and --hfov describe a real camera: the simulated one has its own")
     if args.sim:
-        if args.source:
-            raise CommandError("--source is for --connect: --sim renders its own camera")
+        if args.source or args.gcs:
+            raise CommandError("--source and --gcs are for --connect: --sim makes its own camera and links")
         return
+    if args.gcs and args.link != "mavsdk":
+        raise CommandError("--gcs is for --link mavsdk: the pymavlink link carries the ground station's protocol")
     try:
+        if args.gcs:
+            parse_mavlink_url(args.gcs)
         parse_mavlink_url(args.connect)
         if is_sim_source(args.source):
             parse_mavlink_url(args.source[len(SIM_SOURCE):])
@@ -340,7 +349,8 @@ def run(args: argparse.Namespace) -> int:
                         filter=filter_cfg,
                         ready_timeout_s=180.0)
     sim_proc = None
-    source = link = recorder = tap = mission = observer = None
+    source = link = recorder = tap = mission = observer = gcs_link = None
+    gcs_url = args.gcs
     world_cfg = None
     recording_stats = None
     try:
@@ -351,7 +361,7 @@ def run(args: argparse.Namespace) -> int:
             from sim_bridge.world import World
 
             if args.sim:
-                sim_proc, api_url, cam_url = _start_simulator(args)
+                sim_proc, api_url, cam_url, gcs_url = _start_simulator(args)
             else:
                 api_url, cam_url = args.connect, args.source[len(SIM_SOURCE):]
             cam_cfg = CameraConfig()
@@ -388,10 +398,18 @@ def run(args: argparse.Namespace) -> int:
             tap = MavlinkTap(args.tlog, recorder)
             link.attach_tap(tap)
         gcs = None
-        if isinstance(link, PymavlinkLink):  # the camera-tracking protocol rides on the pymavlink link
-            from companion.gcs import GroundStationInterface
+        from companion.gcs import GroundStationInterface
 
+        if isinstance(link, PymavlinkLink):  # the camera-tracking protocol rides on the pymavlink link
             gcs = GroundStationInterface(link, camera.width, camera.height)
+        elif gcs_url is not None:  # MAVSDK keeps its MAVLink to itself: a connection of our own
+            from companion.gcs_link import GroundStationLink
+
+            try:
+                gcs_link = GroundStationLink(gcs_url, clock)
+            except LinkError as exc:
+                raise CommandError(f"--gcs {gcs_url}: {exc}") from None
+            gcs = GroundStationInterface(gcs_link, camera.width, camera.height)
         if args.dry_run:
             from companion.dry_run import DryRunLink
 
@@ -412,6 +430,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if link is not None:
             link.close()
+        if gcs_link is not None:
+            gcs_link.close()
         if tap is not None:
             tap.close()
         if recorder is not None:
