@@ -9,9 +9,9 @@ import sys
 
 from tracker.errors import StatrackError
 
-from .commands import bench, demo, energy, eval as eval_command, export, fly, missions, probe, replay, sim, train
+from .commands import bench, demo, energy, eval as eval_command, export, faults, fly, missions, probe, replay, sim, train
 
-SUBCOMMANDS = (fly, missions, replay, sim, demo, train, eval_command, probe, energy, bench, export)
+SUBCOMMANDS = (fly, missions, faults, replay, sim, demo, train, eval_command, probe, energy, bench, export)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -40,6 +40,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"simulated seconds until armable (default {describe_boot_times()})")
     p.add_argument("--wind", default="0,0,0", help="wind north,east,down in m/s")
     p.add_argument("--home", help="lat,lon,alt of home (default: the SITL's)")
+    p.add_argument("--setpoint-log", metavar="PATH",
+                   help="write every velocity setpoint the simulator receives as a JSON line (time, link, frame, "
+                        "velocity, yaw rate, accepted): what arrived at the autopilot, for checking a companion")
     p.add_argument("--ready-file", metavar="PATH",
                    help="write this file once every link is open (TCP servers listening): for a script or "
                         "service that starts the simulator and must wait for it")
@@ -66,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(f"unsupported MAVLink URL {url!r}; use udpout:HOST:PORT, udpin:HOST:PORT or "
                                "tcpin:HOST:PORT")
     config = SimConfig(autopilot=args.autopilot, urls=args.mavlink or [], speed=args.speed, seed=args.seed,
-                       lockstep=args.lockstep,
+                       lockstep=args.lockstep, setpoint_log=args.setpoint_log,
                        boot_time_s=args.boot_time, wind_ned=_floats(args.wind, 3, "--wind"),
                        home=_floats(args.home, 3, "--home") if args.home else None)
     return main(config, ready_file=args.ready_file)
