@@ -7,14 +7,17 @@ seconds on the companion's clock (when the message arrived), plus the autopilot'
 from __future__ import annotations
 
 import copy
+import logging
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 
 from tracker.errors import StatrackError
 
 from ..clock import LockstepClock, MonotonicClock
+
+log = logging.getLogger(__name__)
 
 
 class LinkError(StatrackError, RuntimeError):
@@ -99,6 +102,35 @@ def wait_for_altitude(link: "VehicleLink", altitude_m: float, timeout: float) ->
     raise LinkError(f"did not reach {altitude_m:.1f} m within {timeout:.0f} s")
 
 
+def arm_when_ready(link: "VehicleLink", try_arm: Callable[[], str | None], refusal_reason: Callable[[], str | None],
+                   timeout: float, retry_s: float = 1.0) -> None:
+    """Arm, retrying while the autopilot refuses, until `timeout` on the link's clock.
+
+    A readiness flag is no promise that arming will be accepted: ArduPilot's SYS_STATUS pre-arm
+    bit covers its GPS/EKF checks only in the modes that need a position, and its boot ends by
+    forcing STABILIZE, so a companion that waited for the flag can still be refused (and one
+    that trusted it would arm in the wrong mode). Refusals are therefore retried, and the
+    autopilot's own reason (ArduPilot's "PreArm: ..." text) is logged whenever it changes, so a
+    vehicle that never becomes ready says why. `try_arm` makes one attempt and returns None once
+    armed, else what the autopilot answered; `refusal_reason` gives the newest reason it stated."""
+    clock = link.clock
+    end = clock.now() + timeout
+    logged = None
+    while True:
+        answer = try_arm()
+        if answer is None:
+            if logged is not None:
+                log.info("armed after the autopilot had refused (%s)", logged)
+            return
+        reason = refusal_reason() or answer
+        if reason != logged:
+            log.info("arming refused: %s; retrying for up to %.0f s more", reason, max(end - clock.now(), 0.0))
+            logged = reason
+        if clock.now() + retry_s > end:
+            raise LinkError(f"arming refused for {timeout:.0f} s: {reason}")
+        clock.sleep(retry_s)
+
+
 class VehicleLink(Protocol):
     name: str
     autopilot: str
@@ -108,7 +140,7 @@ class VehicleLink(Protocol):
 
     def wait_ready(self, timeout: float = 120.0) -> None: ...
 
-    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0) -> None: ...
+    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0, arm_timeout: float = 30.0) -> None: ...
 
     def start_follow(self) -> None: ...
 

@@ -9,10 +9,18 @@ MAVSDK 4.1 against ArduCopter SITL):
 - Velocity goes as `VelocityBodyYawspeed` (the only type with a yaw *rate*): NED velocities are
   rotated into the heading frame with the newest yaw.
 - Link loss is detected from the attitude stream's own timestamps, not MAVSDK's 3 s timeout.
+- MAVSDK's `is_armable` on ArduPilot is the SYS_STATUS pre-arm bit of the *current* mode, which in
+  STABILIZE (the mode ArduPilot boots in, and forces again when its boot ends) is set before the
+  GPS/EKF checks pass, so it says "ready" while arming is still refused. The link therefore puts
+  ArduPilot in GUIDED itself (through `mavlink_direct`: MAVSDK has no call for an ArduPilot mode),
+  waits for the bit in GUIDED, and arms with GUIDED set just before each attempt, retrying
+  refusals and logging the "PreArm: ..." reason from the status texts.
 """
 
 from __future__ import annotations
 
+import collections
+import json
 import logging
 import math
 import threading
@@ -21,10 +29,13 @@ import time
 import numpy as np
 
 from ..clock import LockstepClock, MonotonicClock
-from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude
+from .base import LinkError, PoseHistory, VehicleState, arm_when_ready, state_at, wait_for_altitude
 from .urls import parse_mavlink_url
 
 log = logging.getLogger(__name__)
+
+AP_GUIDED = 4  # ArduCopter mode number
+MAV_RESULT_ACCEPTED = 0
 
 
 class MavsdkLink:
@@ -51,6 +62,10 @@ class MavsdkLink:
         self._thread: threading.Thread | None = None
         self._last_attitude_stamp = None
         self.sent_setpoints = 0
+        self.direct = None  # MAVSDK's mavlink_direct plugin (ArduPilot only)
+        self._texts: collections.deque = collections.deque(maxlen=32)  # (serial, text)
+        self._text_serial = 0
+        self._last_refusal: str | None = None
         # MAVSDK's own threads run on the wall clock and cannot take part in lockstep: with a
         # lockstep clock the link waits in simulated time, but its telemetry arrives when
         # mavsdk_server passes it on, so a lockstep flight over MAVSDK is close, not bit-identical
@@ -75,6 +90,10 @@ class MavsdkLink:
                 log.warning("MAVSDK %s(%s) failed: %s", setter, hz, exc)
         if self.autopilot == "ardupilot":
             self._request_ardupilot_status(system)
+        try:
+            self._text_handle = self.telemetry.subscribe_status_text(self._on_status_text)
+        except Exception as exc:  # only the reasons of refusals are lost without it
+            log.warning("MAVSDK status text subscription failed: %s", exc)
         self._thread = threading.Thread(target=self._poll, name="mavsdk-telemetry", daemon=True)
         self._thread.start()
         end = self.clock.now() + timeout
@@ -101,6 +120,37 @@ class MavsdkLink:
                 log.debug("SET_MESSAGE_INTERVAL(%d) answered %s", msg_id, ack.fields_json)
             except Exception as exc:  # without it, readiness falls back to retrying arm and takeoff
                 log.warning("could not request message %d from ArduPilot: %s", msg_id, exc)
+
+    def _on_status_text(self, status, _user_data=None) -> None:
+        """The autopilot's own words, kept so that a refused arming can be explained."""
+        with self._lock:
+            self._text_serial += 1
+            self._texts.append((self._text_serial, str(status.text)))
+        log.debug("autopilot says: %s", status.text)
+
+    def _text_mark(self) -> int:
+        with self._lock:
+            return self._text_serial
+
+    def _refusal_since(self, mark: int) -> str | None:
+        with self._lock:
+            texts = [t for serial, t in self._texts if serial > mark and t.startswith(("PreArm", "Arm"))]
+        return texts[-1] if texts else None
+
+    def _set_ardupilot_mode(self, mode: int) -> int:
+        """MAV_CMD_DO_SET_MODE through mavlink_direct; the autopilot's MAV_RESULT."""
+        if self.direct is None:
+            raise LinkError("cannot set an ArduPilot mode: MAVSDK's mavlink_direct plugin is not available")
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        fields = {"target_system": 1, "target_component": 1, "command": 176, "confirmation": 0, "param1": 1,
+                  "param2": mode, "param3": 0, "param4": 0, "param5": 0, "param6": 0, "param7": 0}
+        try:
+            ack = self.direct.send_command(MavlinkMessage(message_name="COMMAND_LONG", target_system_id=1,
+                                                          target_component_id=1, fields_json=json.dumps(fields)))
+            return int(json.loads(ack.fields_json)["result"])
+        except Exception as exc:  # no answer, or an answer without a result
+            raise LinkError(f"setting ArduPilot mode {mode} failed: {exc}") from None
 
     def _poll(self) -> None:
         from mavsdk.plugins.telemetry import FlightMode
@@ -152,9 +202,23 @@ class MavsdkLink:
             raise LinkError(f"{what} failed: {exc}") from None
 
     def wait_ready(self, timeout: float = 120.0) -> None:
+        """Until the autopilot reports itself ready for a position-controlled flight: on
+        ArduPilot in GUIDED, set again whenever another mode shows (see the module's notes); a
+        refused arming is still retried by `arm_and_takeoff`."""
+        from mavsdk.plugins.telemetry import FlightMode
+
         end = self.clock.now() + timeout
+        next_mode_request = -math.inf
         while self.clock.now() < end:
-            if self.snapshot().prearm_ok:
+            st = self.snapshot()
+            if self.autopilot == "ardupilot" and st.custom_mode != int(FlightMode.OFFBOARD):  # GUIDED shows so
+                if self.clock.now() >= next_mode_request:
+                    next_mode_request = self.clock.now() + 1.0
+                    try:
+                        self._set_ardupilot_mode(AP_GUIDED)
+                    except LinkError as exc:  # unanswered: asked again in a second
+                        log.debug("%s", exc)
+            elif st.prearm_ok:
                 return
             self.clock.sleep(0.2)
         raise LinkError(f"autopilot not ready to arm within {timeout:.0f} s")
@@ -166,15 +230,39 @@ class MavsdkLink:
             try:
                 self._call(what, fn)
                 return
-            except LinkError as exc:  # ArduPilot refuses GUIDED until its EKF has a position
+            except LinkError as exc:  # e.g. a takeoff sent before the autopilot has settled
                 error = exc
                 self.clock.sleep(0.5)
         raise error or LinkError(f"{what} timed out")
 
-    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0) -> None:
+    def _try_arm(self) -> str | None:
+        """One arming attempt (ArduPilot: in GUIDED, set just before); None once armed, else the
+        error MAVSDK reported, with the autopilot's stated reason kept for the log."""
+        if self.autopilot == "ardupilot":
+            try:
+                result = self._set_ardupilot_mode(AP_GUIDED)
+            except LinkError as exc:
+                return str(exc)
+            if result != MAV_RESULT_ACCEPTED:  # e.g. an ArduPilot that wants a position first
+                return f"GUIDED refused (MAV_RESULT {result})"
+        mark = self._text_mark()
+        try:
+            self._call("arm", self.action.arm)
+            return None
+        except LinkError as exc:
+            # the reason is sent just before the answer, but MAVSDK may hand it over a little later
+            self.clock.sleep(0.1)
+            self._last_refusal = self._refusal_since(mark)
+            return str(exc)
+
+    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0, arm_timeout: float = 30.0) -> None:
+        """Arm (retrying refusals for up to `arm_timeout`), take off, and wait for the altitude.
+        MAVSDK's takeoff on ArduPilot sets GUIDED and then sends MAV_CMD_NAV_TAKEOFF, which
+        also covers an arming that the end of ArduPilot's boot put in STABILIZE."""
         self._call("set_takeoff_altitude", self.action.set_takeoff_altitude, float(altitude_m))
-        self._retry("arm", self.action.arm, 30.0)
-        self._retry("takeoff", self.action.takeoff, 30.0)
+        self._last_refusal = None
+        arm_when_ready(self, self._try_arm, lambda: self._last_refusal, arm_timeout)
+        self._retry("takeoff", self.action.takeoff, 10.0)  # armed on the ground: auto-disarm after 10 s
         wait_for_altitude(self, altitude_m, timeout)
 
     def start_follow(self) -> None:
@@ -206,6 +294,8 @@ class MavsdkLink:
         self.sent_setpoints += 1
 
     def hold(self) -> int:
+        """MAVSDK's Hold: PX4 Hold; on ArduPilot MAVSDK sends BRAKE, which holds position and
+        altitude (LOITER would follow the resting throttle stick down)."""
         self._call("hold", self.action.hold)
         return 0
 

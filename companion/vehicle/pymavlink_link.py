@@ -2,7 +2,9 @@
 (OFFBOARD) or ArduPilot Copter (GUIDED), with the quirks of each, as the PX4 Offboard and
 ArduPilot "Copter Commands in Guided Mode" docs give them and as PX4 SIH and ArduCopter SITL
 showed: PX4 wants the setpoint stream before OFFBOARD; ArduPilot streams only HEARTBEAT until
-asked with MAV_CMD_SET_MESSAGE_INTERVAL, and takes GUIDED only once its EKF has a position.
+asked with MAV_CMD_SET_MESSAGE_INTERVAL, refuses arming until its GPS/EKF pre-arm checks pass
+(saying why in a "PreArm: ..." STATUSTEXT), and forces STABILIZE when its boot ends, so GUIDED is
+set before every arming attempt and again before the takeoff.
 
 A receiver thread keeps the newest vehicle state (draining the queue, never acting on stale
 messages), collects command ACKs, sends the companion's own HEARTBEAT (onboard controller) at
@@ -15,6 +17,7 @@ messages are stamped with their own time_boot_ms, or else with the step's end.
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import os
@@ -29,7 +32,7 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from ..clock import LockstepClock, MonotonicClock  # noqa: E402
-from .base import LinkError, PoseHistory, VehicleState, state_at, wait_for_altitude  # noqa: E402
+from .base import LinkError, PoseHistory, VehicleState, arm_when_ready, state_at, wait_for_altitude  # noqa: E402
 from .urls import parse_mavlink_url  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -41,7 +44,7 @@ mav = mavutil.mavlink
 VELOCITY_YAW_RATE_MASK = 1479  # use vx, vy, vz and yaw_rate; ignore position, acceleration, yaw
 PX4_OFFBOARD, PX4_AUTO = 6, 4
 PX4_LOITER, PX4_RTL, PX4_LAND = 3, 5, 6
-AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND = 4, 5, 6, 9
+AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND, AP_BRAKE = 4, 5, 6, 9, 17
 
 
 class PymavlinkLink:
@@ -69,6 +72,9 @@ class PymavlinkLink:
         self.history = PoseHistory()
         self._lock = threading.Lock()
         self._acks: queue.Queue = queue.Queue()
+        self._texts: collections.deque = collections.deque(maxlen=32)  # (serial, severity, text)
+        self._text_serial = 0
+        self._last_refusal: str | None = None  # the reason ArduPilot gave for the last refused arming
         self._stop = threading.Event()
         self.on_message: Callable[[object], None] | None = None  # e.g. camera-tracking commands
         self.tap = None  # companion.tlog.MavlinkTap: every message in and out, for .tlog and recording
@@ -160,6 +166,9 @@ class PymavlinkLink:
             self._acks.put(msg)
         if msg.get_srcComponent() != self.target[1]:
             return
+        if kind == "STATUSTEXT":
+            self._status_text(msg)
+            return
         now = self._stamp(msg)
         with self._lock:
             st = self.state
@@ -184,6 +193,26 @@ class PymavlinkLink:
                 st.prearm_ok = bool(msg.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
             elif kind == "EXTENDED_SYS_STATE":
                 st.landed = msg.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+
+    def _status_text(self, msg) -> None:
+        """The autopilot's own words: kept, so that a refusal can be explained by the text that
+        came with it (ArduPilot sends its reason just before the COMMAND_ACK)."""
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+        text = text.rstrip("\x00")
+        with self._lock:
+            self._text_serial += 1
+            self._texts.append((self._text_serial, int(msg.severity), text))
+        log.debug("autopilot says (severity %d): %s", msg.severity, text)
+
+    def _text_mark(self) -> int:
+        with self._lock:
+            return self._text_serial
+
+    def _refusal_since(self, mark: int) -> str | None:
+        """The newest arming refusal text ("PreArm: ...", "Arm: ...") received after `mark`."""
+        with self._lock:
+            texts = [t for serial, _, t in self._texts if serial > mark and t.startswith(("PreArm", "Arm"))]
+        return texts[-1] if texts else None
 
     def _mode_name(self, custom: int) -> str:
         if self.autopilot == "px4":
@@ -253,14 +282,27 @@ class PymavlinkLink:
         return self.snapshot()
 
     def wait_ready(self, timeout: float = 120.0) -> None:
-        """Until the autopilot would accept arming for a position-controlled flight."""
+        """Until the autopilot reports itself ready for a position-controlled flight.
+
+        ArduPilot: its pre-arm bit covers the GPS/EKF checks only in a mode that needs a position
+        (in STABILIZE it is set long before arming is possible), and it accepts any mode while
+        disarmed, so the link puts it in GUIDED and waits for the bit there, setting GUIDED again
+        whenever the heartbeat shows another mode (the end of its boot forces STABILIZE). The bit
+        and the heartbeat arrive apart, so this is a good estimate, not a promise:
+        `arm_and_takeoff` still retries a refused arming."""
         end = self.clock.now() + timeout
+        next_mode_request = -math.inf
         while self.clock.now() < end:
             st = self.snapshot()
-            if st.prearm_ok and st.position_time is not None:
+            if st.position_time is not None:
                 if self.autopilot == "px4":
-                    return
-                if self._set_ap_mode(AP_GUIDED) == mav.MAV_RESULT_ACCEPTED:  # GUIDED needs a position
+                    if st.prearm_ok:
+                        return
+                elif st.custom_mode != AP_GUIDED:
+                    if self.clock.now() >= next_mode_request:
+                        next_mode_request = self.clock.now() + 1.0  # the heartbeat shows it within 1 s
+                        self._set_ap_mode(AP_GUIDED)
+                elif st.prearm_ok:
                     return
             self.clock.sleep(0.5)
         raise LinkError(f"autopilot not ready to arm within {timeout:.0f} s")
@@ -271,13 +313,34 @@ class PymavlinkLink:
     def _set_px4_mode(self, main: int, sub: int = 0) -> int:
         return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
-    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0) -> None:
-        if self.autopilot == "ardupilot" and self.snapshot().custom_mode != AP_GUIDED:
-            if self._set_ap_mode(AP_GUIDED) != mav.MAV_RESULT_ACCEPTED:
-                raise LinkError("ArduPilot refused GUIDED")
+    def _try_arm(self) -> str | None:
+        """One arming attempt (ArduPilot: in GUIDED, set just before); None once armed. Refusals
+        that readiness can end (FAILED, TEMPORARILY_REJECTED, and a GUIDED that wants a position
+        first) are returned for a retry; any other answer to the arming ends the attempt at once."""
+        if self.autopilot == "ardupilot":
+            result = self._set_ap_mode(AP_GUIDED)
+            if result != mav.MAV_RESULT_ACCEPTED:
+                return f"GUIDED refused (MAV_RESULT {result})"
+        mark = self._text_mark()
         result = self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        if result != mav.MAV_RESULT_ACCEPTED:
-            raise LinkError(f"arming refused (MAV_RESULT {result})")
+        if result == mav.MAV_RESULT_ACCEPTED:
+            return None
+        if result in (mav.MAV_RESULT_FAILED, mav.MAV_RESULT_TEMPORARILY_REJECTED):
+            self._last_refusal = self._refusal_since(mark)
+            return f"MAV_RESULT {result}"
+        reason = self._refusal_since(mark)
+        raise LinkError(f"arming refused (MAV_RESULT {result})" + (f": {reason}" if reason else ""))
+
+    def arm_and_takeoff(self, altitude_m: float, timeout: float = 60.0, arm_timeout: float = 30.0) -> None:
+        """Arm (retrying refusals for up to `arm_timeout`), take off, and wait for the altitude.
+        ArduPilot takes off only in GUIDED, and arming may have happened in STABILIZE (the end of
+        its boot forces it between two commands), so GUIDED is set once more, while armed."""
+        self._last_refusal = None
+        arm_when_ready(self, self._try_arm, lambda: self._last_refusal, arm_timeout)
+        if self.autopilot == "ardupilot":
+            result = self._set_ap_mode(AP_GUIDED)
+            if result != mav.MAV_RESULT_ACCEPTED:
+                raise LinkError(f"ArduPilot refused GUIDED after arming (MAV_RESULT {result})")
         if self.autopilot == "px4":
             home = self.snapshot().home_amsl_m
             target_amsl = (home if home is not None else 0.0) + altitude_m
@@ -326,7 +389,15 @@ class PymavlinkLink:
         self.sent_setpoints += 1
 
     def hold(self) -> int:
-        return self._set_px4_mode(PX4_AUTO, PX4_LOITER) if self.autopilot == "px4" else self._set_ap_mode(AP_LOITER)
+        """Stop and stay: PX4 AUTO.LOITER (Hold); ArduPilot BRAKE.
+
+        Not ArduPilot LOITER: LOITER follows the pilot's throttle stick, which rests at the
+        bottom when nobody holds it (SITL's RC3 is 1000), so the vehicle sinks at the pilot's
+        descent rate and lands. BRAKE holds position and altitude by itself, is what MAVSDK's
+        Hold maps to on ArduPilot (both links then agree), and unlike GUIDED with a zero
+        velocity it leaves the companion's follow mode, so the hold cannot be mistaken for
+        following nor undone by a late setpoint."""
+        return self._set_px4_mode(PX4_AUTO, PX4_LOITER) if self.autopilot == "px4" else self._set_ap_mode(AP_BRAKE)
 
     def return_home(self) -> int:
         return self.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH) if self.autopilot == "px4" else self._set_ap_mode(AP_RTL)
