@@ -6,6 +6,11 @@ ArduPilot Copter GUIDED docs, and as PX4 SIH and ArduCopter SITL were seen to be
 numbers and heartbeat, when arming is allowed, how OFFBOARD/GUIDED is entered and
 left, which SET_POSITION_TARGET_LOCAL_NED frames and masks are accepted, and the setpoint
 timeouts (PX4 COM_OF_LOSS_T = 1 s to Hold; ArduPilot GUID_TIMEOUT = 3 s to a stop).
+
+ArduPilot also keeps a pilot's throttle: its pilot-controlled modes (LOITER, ALT_HOLD, POSHOLD)
+climb or sink with RC3, and SITL's RC3 rests at 1000 us (stick down), so such a mode sinks and
+lands unless a pilot or an RC override holds the stick at mid. A companion that wants the
+vehicle to stay where it is uses BRAKE (or GUIDED), not LOITER.
 """
 
 from __future__ import annotations
@@ -67,6 +72,7 @@ class Behaviour:
     """What the vehicle does this step, independent of the autopilot's naming."""
 
     IDLE, HOLD, TAKEOFF, EXTERNAL, RETURN, LAND = "idle", "hold", "takeoff", "external", "return", "land"
+    PILOT = "pilot"  # position held, climb rate from the pilot's throttle (ArduPilot LOITER and the like)
 
 
 class Personality:
@@ -152,7 +158,7 @@ class Personality:
 
     def _behave(self, kind: str) -> None:
         """Enter the behaviour a mode asks for; disarmed on the ground it stays idle."""
-        if kind in (Behaviour.HOLD, Behaviour.LAND):
+        if kind in (Behaviour.HOLD, Behaviour.LAND, Behaviour.PILOT):
             self._hold_here()
         self.behaviour = kind if self.armed else Behaviour.IDLE
 
@@ -320,7 +326,18 @@ class PX4(Personality):
 
 # --------------------------------------------------------------------------------------------
 class ArduCopter(Personality):
-    """ArduPilot Copter: custom_mode is the Copter mode number; GUIDED takes setpoints."""
+    """ArduPilot Copter: custom_mode is the Copter mode number; GUIDED takes setpoints.
+
+    Readiness as ArduCopter SITL shows it: the pre-arm checks wait for GPS and the EKF (about
+    40 s of simulated time there; `boot_time_s` here) and refuse arming in every mode until
+    then, answering MAV_RESULT_FAILED and saying why in a "PreArm: ..." STATUSTEXT (severity
+    CRITICAL), which ArduPilot also repeats every 30 s while the checks fail. Mode changes are
+    accepted while disarmed, whatever the mode needs (ArduPilot checks a mode's needs only when
+    armed), so an accepted GUIDED says nothing about readiness; and the end of the boot forces
+    STABILIZE once, so GUIDED must be set again after it. The SYS_STATUS pre-arm bit covers the
+    GPS/EKF checks only in the modes that need a position: in STABILIZE it is set at GPS fix,
+    before arming is possible.
+    """
 
     name = "ardupilot"
     autopilot = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -332,7 +349,20 @@ class ArduCopter(Personality):
     STABILIZE, ALT_HOLD, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE = 0, 2, 4, 5, 6, 9, 16, 17
     POSITION_MODES = {3, 4, 5, 6, 7, 16, 17, 21, 23}
     ARMABLE_MODES = {0, 1, 2, 4, 5, 16}
+    PILOT_THROTTLE_MODES = {2, 5, 16}  # ALT_HOLD, LOITER, POSHOLD: the throttle stick is a climb rate
     guid_timeout_s = 3.0  # GUID_TIMEOUT
+    # The pilot's climb rate (ArduCopter get_pilot_desired_climb_rate): PILOT_SPEED_UP 250 cm/s,
+    # PILOT_SPEED_DN 0 = the same as up, THR_DZ 100 of 1000 around mid-stick. SITL was seen to
+    # sink at about 2.5 m/s in LOITER with the stick at rest ("SIM Hit ground at 2.48 m/s").
+    pilot_speed_up = 2.5
+    pilot_speed_dn = 2.5
+    throttle_deadzone = 100.0
+    wpnav_speed_dn = 1.5  # WPNAV_SPEED_DN: the descent limit of the autopilot's own modes
+    rc_override_time_s = 3.0  # RC_OVERRIDE_TIME: an override lapses back to the RC input after it
+    RC_THROTTLE_AT_REST = 1000  # SITL's RC3 with nobody at the sticks
+    prearm_display_period_s = 30.0  # how often ArduPilot repeats a failing pre-arm check
+    prearm_first_report_s = 4.0  # ...and when it first says it after start-up
+    SEVERITY_CRITICAL, SEVERITY_INFO = mav.MAV_SEVERITY_CRITICAL, mav.MAV_SEVERITY_INFO
 
     def __init__(self, sim: Multicopter, boot_time_s: float | None = None) -> None:
         super().__init__(sim, boot_time_s)
@@ -340,6 +370,11 @@ class ArduCopter(Personality):
         self.velocity_timeout_s = self.guid_timeout_s
         self.land_speed = 0.5
         self.boot_announced = False
+        self.rc_throttle_us = self.RC_THROTTLE_AT_REST
+        self.rc_override_us: int | None = None
+        self.rc_override_time = -math.inf
+        self.texts: list[tuple[int, str]] = []  # STATUSTEXTs to send, (severity, text)
+        self.next_prearm_report = self.prearm_first_report_s
 
     @property
     def custom_mode(self) -> int:
@@ -349,11 +384,29 @@ class ArduCopter(Personality):
     def mode_name(self) -> str:
         return self.MODES.get(self.mode, str(self.mode))
 
+    def say(self, severity: int, text: str) -> None:
+        self.texts.append((severity, text))
+        self.events.append(text)
+
+    # -- readiness ---------------------------------------------------------------------------
     def gps_ok(self, now: float) -> bool:
         return now >= 0.25 * self.boot_time_s
 
     def prearm_ok(self, now: float) -> bool:
+        """The SYS_STATUS pre-arm bit: GPS/EKF count only in modes that need a position."""
         return self.ready(now) if self.mode in self.POSITION_MODES else self.gps_ok(now)
+
+    def prearm_failure(self, now: float) -> str | None:
+        """Why arming is refused now, in any mode, or None once the checks pass. The boot passes
+        through the phases ArduCopter SITL does (GPS fix at about a quarter of it, EKF origin at
+        about half, the EKF using GPS at the end), each with the check that fails then."""
+        if self.ready(now):
+            return None
+        if not self.gps_ok(now):
+            return "PreArm: GPS 1: Bad fix"
+        if now < 0.5 * self.boot_time_s:
+            return "PreArm: EKF3 waiting for GPS config data"
+        return "PreArm: Need Position Estimate"
 
     def _finish_boot(self, now: float) -> None:
         """Boot completion forces STABILIZE once, when the position becomes ready. Every request
@@ -364,24 +417,69 @@ class ArduCopter(Personality):
         self.boot_announced = True
         if not self.armed:
             self.mode = self.STABILIZE
+            self.behaviour = Behaviour.IDLE
             self.events.append("boot complete: mode STABILIZE")
 
+    # -- the pilot's throttle ----------------------------------------------------------------
+    def rc_override(self, throttle_us: int | None, now: float) -> None:
+        """An RC_CHANNELS_OVERRIDE of RC3 (None releases it to the RC input)."""
+        self.rc_override_us = throttle_us
+        self.rc_override_time = now if throttle_us is not None else -math.inf
+
+    def throttle_us(self, now: float) -> int:
+        if self.rc_override_us is not None and now - self.rc_override_time <= self.rc_override_time_s:
+            return self.rc_override_us
+        return self.rc_throttle_us
+
+    def pilot_climb_rate(self, now: float) -> float:
+        """Climb rate (m/s, up positive) the throttle stick asks for in a pilot-controlled mode."""
+        control = min(max((self.throttle_us(now) - 1000.0), 0.0), 1000.0)  # RC3_MIN 1000, RC3_MAX 2000
+        top, bottom = 500.0 + self.throttle_deadzone, 500.0 - self.throttle_deadzone
+        if control < bottom:
+            return -self.pilot_speed_dn * (bottom - control) / bottom
+        if control > top:
+            return self.pilot_speed_up * (control - top) / (1000.0 - top)
+        return 0.0
+
+    def _pilot_command(self, now: float) -> Command:
+        st = self.sim.state
+        climb = self.pilot_climb_rate(now)
+        error = self.hold_position - st.position_ned
+        velocity = self.sim.limits.position_gain * error
+        if climb != 0.0:
+            velocity[2] = -climb
+            self.hold_position[2] = st.position_ned[2]  # stick back at mid holds the altitude reached
+        return Command(velocity_ned=velocity, yaw=self.hold_yaw)
+
+    def command(self, now: float) -> Command:
+        if self.armed and self.behaviour == Behaviour.PILOT:
+            return self._pilot_command(now)
+        cmd = super().command(now)
+        cmd.velocity_ned = np.asarray(cmd.velocity_ned, dtype=float).copy()
+        cmd.velocity_ned[2] = min(cmd.velocity_ned[2], self.wpnav_speed_dn)
+        return cmd
+
+    def _mode_behaviour(self) -> str:
+        if self.mode == self.RTL:
+            return Behaviour.RETURN
+        if self.mode == self.LAND:
+            return Behaviour.LAND
+        if self.mode in self.PILOT_THROTTLE_MODES:
+            return Behaviour.PILOT
+        return Behaviour.HOLD
+
+    # -- requests ----------------------------------------------------------------------------
     def set_mode_from_custom(self, custom_mode: int, now: float) -> int:
         self._finish_boot(now)
         mode = int(custom_mode)
         if mode not in self.MODES:
             return mav.MAV_RESULT_DENIED
-        if mode in self.POSITION_MODES and not self.ready(now):
-            return mav.MAV_RESULT_FAILED  # "requires position"
+        if self.armed and mode in self.POSITION_MODES and not self.ready(now):
+            return mav.MAV_RESULT_FAILED  # "requires position": checked only when armed
         self.mode = mode
         if mode == self.GUIDED:
             self.setpoint = None  # a fresh GUIDED holds until a new setpoint arrives
-        if mode == self.RTL:
-            self._behave(Behaviour.RETURN)
-        elif mode == self.LAND:
-            self._behave(Behaviour.LAND)
-        else:
-            self._behave(Behaviour.HOLD)
+        self._behave(self._mode_behaviour())
         self.events.append(f"mode {self.mode_name}")
         return mav.MAV_RESULT_ACCEPTED
 
@@ -392,10 +490,14 @@ class ArduCopter(Personality):
 
     def arm_request(self, now: float) -> int:
         self._finish_boot(now)
-        if self.mode not in self.ARMABLE_MODES or not self.prearm_ok(now):
+        reason = self.prearm_failure(now)
+        if reason is None and self.mode not in self.ARMABLE_MODES:
+            reason = "Arm: Mode not armable"
+        if reason is not None:
+            self.say(self.SEVERITY_CRITICAL, reason)
             return mav.MAV_RESULT_FAILED
         self.arm(now)
-        self.behaviour = Behaviour.HOLD
+        self.behaviour = Behaviour.PILOT if self.mode in self.PILOT_THROTTLE_MODES else Behaviour.HOLD
         return mav.MAV_RESULT_ACCEPTED
 
     def takeoff(self, altitude_rel: float, now: float, home_alt: float = 0.0, default_alt: float = 2.5) -> int:
@@ -417,6 +519,11 @@ class ArduCopter(Personality):
 
     def watchdog(self, now: float) -> None:
         if not self.ready(now):
+            if not self.armed and now >= self.next_prearm_report:
+                self.next_prearm_report = now + self.prearm_display_period_s
+                reason = self.prearm_failure(now)
+                if reason:
+                    self.say(self.SEVERITY_CRITICAL, reason)
             return
         self._finish_boot(now)
         sp = self.setpoint

@@ -62,6 +62,7 @@ DATA_STREAMS = {
     M.MAV_DATA_STREAM_EXTRA2: [M.MAVLINK_MSG_ID_VFR_HUD],
     M.MAV_DATA_STREAM_EXTRA3: [M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
                                M.MAVLINK_MSG_ID_SYSTEM_TIME],
+    M.MAV_DATA_STREAM_RC_CHANNELS: [M.MAVLINK_MSG_ID_RC_CHANNELS],
 }
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
@@ -116,7 +117,10 @@ class VehicleSimulator:
     def __init__(self, config: SimConfig) -> None:
         self.cfg = config
         wind = config.wind_ned
-        limits = VehicleLimits(drag=0.3 if any(wind) else 0.0)
+        # ArduPilot sinks faster under a pilot's stick (PILOT_SPEED_DN) than in its own modes; the
+        # personality limits each mode, so the airframe's own limit is set above both
+        descent = {"max_descent_speed": 5.0} if config.autopilot == "ardupilot" else {}
+        limits = VehicleLimits(drag=0.3 if any(wind) else 0.0, **descent)
         self.vehicle = Multicopter(limits, wind)
         self.autopilot = make_personality(config.autopilot, self.vehicle, config.boot_time_s)
         self.home = config.resolved_home()
@@ -138,7 +142,7 @@ class VehicleSimulator:
             M.MAVLINK_MSG_ID_HOME_POSITION: self._send_home, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_ext_state,
             M.MAVLINK_MSG_ID_BATTERY_STATUS: self._send_battery, M.MAVLINK_MSG_ID_VFR_HUD: self._send_vfr_hud,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
-            M.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat, M.MAVLINK_MSG_ID_RC_CHANNELS: self._send_rc_channels,
         }
 
     def _default_params(self) -> dict[str, float]:
@@ -146,7 +150,9 @@ class VehicleSimulator:
             return {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5.0, "MIS_TAKEOFF_ALT": 2.5, "MPC_XY_VEL_MAX": 12.0,
                     "RTL_RETURN_ALT": 30.0, "NAV_DLL_ACT": 0.0, "COM_RC_IN_MODE": 4.0, "COM_DISARM_PRFLT": 10.0}
         return {"GUID_TIMEOUT": 3.0, "WPNAV_SPEED": 1000.0, "RTL_ALT": 1500.0, "LAND_SPEED": 50.0,
-                "DISARM_DELAY": 10.0, "FENCE_ENABLE": 0.0, "SYSID_THISMAV": float(self.cfg.sysid)}
+                "DISARM_DELAY": 10.0, "FENCE_ENABLE": 0.0, "SYSID_THISMAV": float(self.cfg.sysid),
+                "PILOT_SPEED_UP": 250.0, "PILOT_SPEED_DN": 0.0, "THR_DZ": 100.0, "WPNAV_SPEED_DN": 150.0,
+                "RC_OVERRIDE_TIME": 3.0, "SYSID_MYGCS": 255.0}
 
     def _apply_params(self) -> None:
         ap, p = self.autopilot, self.params
@@ -159,6 +165,11 @@ class VehicleSimulator:
             ap.rtl_altitude = p["RTL_ALT"] / 100.0
             ap.land_speed = p["LAND_SPEED"] / 100.0
             ap.disarm_delay_s = p["DISARM_DELAY"]
+            ap.pilot_speed_up = max(p["PILOT_SPEED_UP"], 0.0) / 100.0
+            ap.pilot_speed_dn = (p["PILOT_SPEED_DN"] if p["PILOT_SPEED_DN"] > 0 else p["PILOT_SPEED_UP"]) / 100.0
+            ap.throttle_deadzone = min(max(p["THR_DZ"], 0.0), 300.0)
+            ap.wpnav_speed_dn = max(p["WPNAV_SPEED_DN"], 10.0) / 100.0
+            ap.rc_override_time_s = p["RC_OVERRIDE_TIME"]
 
     # -- geometry ----------------------------------------------------------------------------
     def global_position(self) -> tuple[float, float, float]:
@@ -259,13 +270,25 @@ class VehicleSimulator:
         ap = self.autopilot
         ap.watchdog(self.now)
         command = ap.command(self.now)
+        airborne, sink_rate = self.vehicle.state.position_ned[2] < 0.0, float(self.vehicle.state.velocity_ned[2])
         self.vehicle.step(dt, command, ap.armed)
+        if isinstance(ap, ArduCopter) and airborne and self.vehicle.state.position_ned[2] >= 0.0 and sink_rate > 0.1:
+            ap.say(ap.SEVERITY_INFO, f"SIM Hit ground at {sink_rate:.2f} m/s")  # as ArduPilot SITL reports it
         ap.after_step(self.now)
         self.steps += 1
         self.now = self.steps * dt
+        self._send_texts()
         while self._events_seen < len(ap.events):
             log.info("t=%.1f %s", self.now, ap.events[self._events_seen])
             self._events_seen += 1
+
+    def _send_texts(self) -> None:
+        """The autopilot's STATUSTEXTs go to every link, as ArduPilot sends them on all its channels."""
+        texts = getattr(self.autopilot, "texts", None)
+        while texts:
+            severity, text = texts.pop(0)
+            for link in self.links:
+                self._safe_send(link, lambda lk, s=severity, t=text: lk.conn.mav.statustext_send(s, t.encode()[:50]))
 
     def poll(self) -> None:
         for link in self.links:
@@ -348,6 +371,10 @@ class VehicleSimulator:
                     if msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else M.MAV_RESULT_UNSUPPORTED
                 if isinstance(self.autopilot, ArduCopter):
                     self._ack(link, M.MAVLINK_MSG_ID_SET_MODE, result, msg)
+        elif kind == "RC_CHANNELS_OVERRIDE":
+            if isinstance(self.autopilot, ArduCopter) and msg.target_system in (0, self.cfg.sysid) \
+                    and msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):  # only from its own GCS
+                self._rc_override(int(msg.chan3_raw))
         elif kind == "REQUEST_DATA_STREAM":
             if msg.target_system in (0, self.cfg.sysid):
                 self._data_stream(link, msg)
@@ -366,7 +393,15 @@ class VehicleSimulator:
             if msg.tc1 == 0:
                 link.conn.mav.timesync_send(int(self.now * 1e9), msg.ts1)
 
+    def _rc_override(self, throttle_us: int) -> None:
+        """RC3 of an RC_CHANNELS_OVERRIDE: 0 releases the channel, UINT16_MAX leaves it as it is."""
+        if throttle_us == 0:
+            self.autopilot.rc_override(None, self.now)
+        elif throttle_us != 0xFFFF:
+            self.autopilot.rc_override(min(max(throttle_us, 800), 2200), self.now)
+
     def _ack(self, link: Link, command: int, result: int, msg) -> None:
+        self._send_texts()  # a refusal's reason comes before its answer, as ArduPilot sends them
         link.conn.mav.command_ack_send(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
     def _command(self, link: Link, msg, kind: str) -> None:
@@ -550,6 +585,12 @@ class VehicleSimulator:
         cells = [int(volts * 1000 / 4)] * 4 + [65535] * 6
         link.conn.mav.battery_status_send(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, cells,
                                           1000 if self.autopilot.armed else 50, -1, -1, int(remaining))
+
+    def _send_rc_channels(self, link: Link) -> None:
+        ap = self.autopilot
+        throttle = ap.throttle_us(self.now) if isinstance(ap, ArduCopter) else 1000
+        channels = [1500, 1500, throttle, 1500] + [1000] * 14
+        link.conn.mav.rc_channels_send(self.time_boot_ms, 18, *channels, 255)
 
     def _send_vfr_hud(self, link: Link) -> None:
         s = self.vehicle.state

@@ -65,10 +65,11 @@ def test_mavsdk_flies_the_ardupilot_personality(tmp_path):
             # ArduPilot streams nothing until asked; MAVSDK's set_rate_* asks with SET_MESSAGE_INTERVAL
             tel.set_rate_position_velocity_ned(10.0)
             act.set_takeoff_altitude(4.0)
-            wait_for(lambda: _try(act.arm), 20, "arming (pre-arm passes in STABILIZE once GPS is up)")
-            # MAVSDK switches to GUIDED, then MAV_CMD_NAV_TAKEOFF; GUIDED is refused until the EKF has a
-            # position, as on ArduPilot SITL, so the takeoff is retried until the autopilot has booted
-            wait_for(lambda: _try(act.takeoff), 20, "takeoff once the autopilot has a position")
+            # arming is refused in every mode until the GPS/EKF pre-arm checks pass, as on ArduPilot SITL
+            # (MAVSDK's is_armable, the pre-arm bit of STABILIZE, turns true earlier): retried until then
+            wait_for(lambda: _try(act.arm), 20, "arming once the pre-arm checks pass")
+            # MAVSDK switches to GUIDED (accepted: armed and ready), then MAV_CMD_NAV_TAKEOFF
+            wait_for(lambda: _try(act.takeoff), 20, "takeoff in GUIDED")
             wait_for(lambda: tel.position_velocity_ned().position.down_m < -3.6, 20, "takeoff to 4 m")
             # only at altitude: a GUIDED setpoint cancels a takeoff still climbing
             off.set_velocity_body(VelocityBodyYawspeed(1.5, 0.0, 0.0, 0.0))

@@ -93,7 +93,8 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
                    seconds: float = 15.0, autopilot: str = "px4", tracker: Any = None,
                    safety: SafetyConfig | None = None, end_action: str = "hold", world_kw: dict | None = None,
                    lockstep: bool = True, make_proxy: Callable[[int, int], Any] | None = None,
-                   ground_station: bool = False, setup: Callable[[FaultContext], None] | None = None) -> FlightResult:
+                   ground_station: bool = False, setup: Callable[[FaultContext], None] | None = None,
+                   record: bool = False) -> FlightResult:
     """Fly one mission with `fault` injected `fault_after` s (mission clock) into the follow.
 
     `make_proxy(listen_port, forward_port)` (PX4 only, UDP): a proxy between the simulator and the
@@ -124,7 +125,7 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
     clock = LockstepClock(step_ms=10, latency_s=0.005) if lockstep else MonotonicClock()
     proc = start_simulator(autopilot, [sim_urls[0]], extra, log_path=sim_log)
     result: dict = {"fault_time": None}
-    source = link = gcs = gcs_link = mission = None
+    source = link = gcs = gcs_link = mission = recorder = ctx = None
     wall_start = time.monotonic()
     try:
         world = World.build(WorldConfig(seed=3, start_ne=(10.0, 0.0), start_delay_s=BOOT_S[autopilot] + 12.0,
@@ -141,8 +142,16 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
         cfg = MissionConfig(seconds=seconds, end_action=end_action,
                             follow=FollowConfig(standoff_m=10.0, height_m=10.0),
                             safety=safety or SafetyConfig(), ready_timeout_s=60)
-        mission = Mission(link, source, tracker, CameraModel(cam.width, cam.height, cam.hfov_deg, cam.mount_pitch_deg),
-                          cfg, clock=clock, observer=TruthScore(10.0, 10.0), gcs=interface)
+        camera = CameraModel(cam.width, cam.height, cam.hfov_deg, cam.mount_pitch_deg)
+        if record:
+            from dataclasses import asdict
+
+            from companion.recording import Recorder
+
+            recorder = Recorder(workdir / "flight.mcap", {"mission": {"seconds": seconds}, "camera": asdict(camera)},
+                                clock=clock)
+        mission = Mission(link, source, tracker, camera, cfg, clock=clock, observer=TruthScore(10.0, 10.0),
+                          gcs=interface, recorder=recorder)
         ctx = FaultContext(proc, mission, source, link, clock, gcs, proxy)
         if hasattr(tracker, "clock"):
             tracker.clock = clock  # a faulty tracker stalls in the mission's time
@@ -162,6 +171,8 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
             clock.start_thread(inject, name="fault")
         report = mission.run()
     finally:
+        if recorder is not None and ctx is not None:
+            ctx.store["recording"] = recorder.close(summary=mission.report() if mission is not None else None)
         for closable in (gcs_link, source, link):
             if closable is not None:
                 closable.close()

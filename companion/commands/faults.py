@@ -91,6 +91,16 @@ def _bad_rectangles(ctx) -> None:
                          for box in ((1.2, 0.1, 1.5, 0.4), (math.nan, 0.1, 0.3, 0.4), (0.6, 0.6, 0.2, 0.2))]
 
 
+def _disk_full(ctx) -> None:
+    """From now on every write of the recording fails as on a full disk."""
+    import errno
+
+    def full(*_args, **_kw):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    ctx.mission.recorder._file.write = full  # the file object under the MCAP writer
+
+
 class FaultyTracker:
     """The simulator's true box until told to fail: then NaN boxes, an exception, a stall, or
     nothing seen (for `seconds` of the mission's clock, or for good)."""
@@ -167,6 +177,14 @@ def _cut_recovers(result, row) -> list[str]:
     return problems
 
 
+def _recording_stops(result, row) -> list[str]:
+    problems = _following_on(0.95)(result, row)
+    error = (result.store.get("recording") or {}).get("error") or ""
+    if "No space left" not in error:
+        problems.append(f"the recording did not stop with the disk's error (error: {error!r})")
+    return problems
+
+
 def _cut_fails_safe(result, row) -> list[str]:
     problems = _expect("link_lost")(result, row)
     if "offboard setpoints lost: failsafe to Hold" not in result.sim_log:
@@ -222,6 +240,8 @@ ROWS: tuple[Row, ...] = (
     Row("target_back_while_holding", "the target is lost for 6 s and comes back while holding: the follow resumes",
         _tracker_fails, _expect("target_lost_hold", "target_reacquired", end=("hold",)), ("target_lost_hold",),
         flight=dict(seconds=20.0, tracker=("blind", 6.0))),
+    Row("disk_full", "the recording's disk fills up: the recording stops with a logged error, the follow goes on",
+        _disk_full, _recording_stops, flight=dict(seconds=10.0, record=True)),
     Row("gcs_bad_rectangles", "a ground station sends rectangles outside the image, with NaN, inverted: refused, "
         "the follow goes on", _bad_rectangles, _bad_rectangles_refused, flight=dict(seconds=10.0,
                                                                                      ground_station=True)),
