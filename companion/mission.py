@@ -105,6 +105,8 @@ class Mission:
         self._seq = 0
         self._events_recorded = 0
         self._size_reported = False
+        self._last_image = None
+        self._freeze_reported = False
         self._status: dict = {}  # the newest score, setpoint and safety action, for a status display
         self.stop = threading.Event()
         self.end_state = "not started"
@@ -210,6 +212,22 @@ class Mission:
             return frame
         raise LinkError("no target to acquire: give --box, or use a simulated source that announces the target")
 
+    def _frozen(self, frame: Frame) -> bool:
+        """A camera that hands over the same buffer again (a frozen driver or stream) is giving no
+        new frame: its repeats must not count as sightings of a target that stands still in the
+        image while the vehicle moves. Real sensors never give two identical frames (noise)."""
+        last, self._last_image = self._last_image, frame.image
+        if frame.image is None or last is None or last.shape != frame.image.shape:
+            self._freeze_reported = False
+            return False
+        if not (np.array_equal(last[::16, ::16], frame.image[::16, ::16]) and np.array_equal(last, frame.image)):
+            self._freeze_reported = False
+            return False
+        if not self._freeze_reported:
+            self._freeze_reported = True
+            self.event("camera_frozen", "the camera repeats its last frame: repeats are skipped")
+        return True
+
     def _fresh_measurement(self, timeout: float) -> None:
         """Track the newest frame before the setpoint stream starts: entering the follow mode takes
         the autopilot a while (PX4 wants setpoints streaming before OFFBOARD, then the heartbeat must
@@ -306,6 +324,8 @@ class Mission:
                 self._size_reported = True
                 self.event("frame_size", f"{frame.image.shape[1]}x{frame.image.shape[0]} frames from a "
                                          f"{self.camera.width}x{self.camera.height} camera model: frames skipped")
+            return
+        if self._frozen(frame):
             return
         self._record_frame(frame)
         hint = None

@@ -94,7 +94,7 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
                    safety: SafetyConfig | None = None, end_action: str = "hold", world_kw: dict | None = None,
                    lockstep: bool = True, make_proxy: Callable[[int, int], Any] | None = None,
                    ground_station: bool = False, setup: Callable[[FaultContext], None] | None = None,
-                   record: bool = False) -> FlightResult:
+                   record: bool = False, images: bool | None = None) -> FlightResult:
     """Fly one mission with `fault` injected `fault_after` s (mission clock) into the follow.
 
     `make_proxy(listen_port, forward_port)` (PX4 only, UDP): a proxy between the simulator and the
@@ -132,7 +132,7 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
                                         cruise_speed=3.0, **(world_kw or {})))
         cam = CameraConfig()
         tracker = tracker or TruthTracker()
-        images = not isinstance(tracker, TruthTracker)
+        images = (not isinstance(tracker, TruthTracker)) if images is None else images
         source = SimulatedCamera(SimCameraBridge(urls[1], world, cam, clock=clock, images=images), clock=clock)
         link = PymavlinkLink(api_url, autopilot, clock=clock)
         gcs = mavutil.mavlink_connection(urls[2], source_system=255, source_component=190, retries=10)

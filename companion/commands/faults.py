@@ -91,6 +91,41 @@ def _bad_rectangles(ctx) -> None:
                          for box in ((1.2, 0.1, 1.5, 0.4), (math.nan, 0.1, 0.3, 0.4), (0.6, 0.6, 0.2, 0.2))]
 
 
+def _camera_freezes(ctx) -> None:
+    """From now on the camera hands over its last frame again and again (new stamps, same pixels)."""
+    import dataclasses
+
+    read, held = ctx.source.read, {}
+
+    def frozen_read():
+        frame = read()
+        if frame is None:
+            return None
+        if "frame" not in held:
+            held["frame"] = frame
+        return dataclasses.replace(held["frame"], capture_time=frame.capture_time, index=frame.index)
+
+    ctx.source.read = frozen_read
+
+
+def _camera_resizes(ctx) -> None:
+    """From now on the camera delivers half-size frames (a driver that renegotiated its mode)."""
+    import dataclasses
+
+    import cv2
+
+    read = ctx.source.read
+
+    def small_read():
+        frame = read()
+        if frame is None or frame.image is None:
+            return frame
+        h, w = frame.image.shape[:2]
+        return dataclasses.replace(frame, image=cv2.resize(frame.image, (w // 2, h // 2)))
+
+    ctx.source.read = small_read
+
+
 def _disk_full(ctx) -> None:
     """From now on every write of the recording fails as on a full disk."""
     import errno
@@ -218,6 +253,12 @@ ROWS: tuple[Row, ...] = (
         _camera_stops, _expect("stale", "target_lost_hold"), ("stale",), zero_window=(0.6, None),
         max_time_to_safe_s=0.6,
         flight=dict(seconds=10.0)),
+    Row("camera_freezes", "the camera repeats its last frame: repeats are no sightings: zero velocity within the "
+        "0.5 s time to live, then Hold", _camera_freezes, _expect("camera_frozen", "stale", "target_lost_hold"),
+        ("stale",), zero_window=(0.6, None), max_time_to_safe_s=0.6, flight=dict(seconds=10.0, images=True)),
+    Row("camera_wrong_size", "the camera's frames change size: skipped (the geometry would be wrong): zero velocity "
+        "within the 0.5 s time to live, then Hold", _camera_resizes, _expect("frame_size", "stale", "target_lost_hold"),
+        ("stale",), zero_window=(0.6, None), max_time_to_safe_s=0.6, flight=dict(seconds=10.0, images=True)),
     Row("tracker_nan", "the tracker returns NaN boxes: nothing non-finite reaches the vehicle; the lost ladder "
         "stops it", _tracker_fails, _expect("target_lost_stop"), ("target_lost_stop",),
         flight=dict(seconds=10.0, tracker=("nan", None))),
