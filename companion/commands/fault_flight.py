@@ -51,6 +51,7 @@ class FaultContext:
     gcs: Any  # a plain pymavlink ground-station client on the simulator's third link
     proxy: Any = None  # the link proxy, for rows that need one
     store: dict = field(default_factory=dict)
+    relaunch: Callable[[], Any] | None = None  # kill the simulator and start it again on the same links
 
 
 @dataclass
@@ -123,7 +124,18 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
         proxy = make_proxy(int(urls[0].rsplit(":", 1)[1]), companion_port)  # the simulator sends to the proxy
         api_url = f"udpin:127.0.0.1:{companion_port}"
     clock = LockstepClock(step_ms=10, latency_s=0.005) if lockstep else MonotonicClock()
-    proc = start_simulator(autopilot, [sim_urls[0]], extra, log_path=sim_log)
+    procs = [start_simulator(autopilot, [sim_urls[0]], extra, log_path=sim_log)]
+
+    def relaunch():
+        procs[-1].kill()
+        procs[-1].wait()
+        with open(sim_log, "a") as out:
+            out.write("--- killed and started again ---\n")
+        restarted = workdir / "sim-restarted.log"
+        procs.append(start_simulator(autopilot, [sim_urls[0]], extra, log_path=restarted))
+        return procs[-1]
+
+    proc = procs[0]
     result: dict = {"fault_time": None}
     source = link = gcs = gcs_link = mission = recorder = ctx = None
     wall_start = time.monotonic()
@@ -152,7 +164,7 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
                                 clock=clock)
         mission = Mission(link, source, tracker, camera, cfg, clock=clock, observer=TruthScore(10.0, 10.0),
                           gcs=interface, recorder=recorder)
-        ctx = FaultContext(proc, mission, source, link, clock, gcs, proxy)
+        ctx = FaultContext(proc, mission, source, link, clock, gcs, proxy, relaunch=relaunch)
         if hasattr(tracker, "clock"):
             tracker.clock = clock  # a faulty tracker stalls in the mission's time
         if setup is not None:
@@ -180,7 +192,9 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
             gcs.close()
         if proxy is not None:
             proxy.close()
-        if proc.poll() is None:
-            stop_simulator(proc)
-    return FlightResult(report, result["fault_time"], read_setpoint_log(setpoint_log), sim_log.read_text(),
+        for p in procs:
+            if p.poll() is None:
+                stop_simulator(p)
+    logs = sim_log.read_text() + ((workdir / "sim-restarted.log").read_text() if len(procs) > 1 else "")
+    return FlightResult(report, result["fault_time"], read_setpoint_log(setpoint_log), logs,
                         mission.t0, lockstep, time.monotonic() - wall_start, ctx.store)
