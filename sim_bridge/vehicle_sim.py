@@ -21,6 +21,7 @@ its address. Other links (a ground station) are served as usual, at simulated ra
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -85,6 +86,7 @@ class SimConfig:
     sysid: int = 1
     compid: int = 1
     lockstep: bool = False
+    setpoint_log: str | None = None  # a JSON line appended for every velocity setpoint received (what the vehicle got)
 
     def resolved_urls(self) -> list[str]:
         return self.urls or list(DEFAULT_URLS[self.autopilot])
@@ -130,6 +132,7 @@ class VehicleSimulator:
         self.params: dict[str, float] = self._default_params()
         default_streams = PX4_DEFAULT_STREAMS_HZ if config.autopilot == "px4" else {}
         self.links = [Link(u, config.sysid, config.compid, default_streams) for u in config.resolved_urls()]
+        self._setpoint_log = open(config.setpoint_log, "a") if config.setpoint_log else None
         self.running = False
         self._last_heartbeat = -math.inf
         self._events_seen = 0
@@ -213,6 +216,8 @@ class VehicleSimulator:
                     link.conn.close()
                 except OSError:
                     pass
+            if self._setpoint_log is not None:
+                self._setpoint_log.close()
             log.info("simulator stopped at t=%.1f s", self.now)
 
     # -- lockstep ----------------------------------------------------------------------------
@@ -350,6 +355,18 @@ class VehicleSimulator:
                 except OSError:
                     pass
 
+    def _log_setpoint(self, link: Link, msg, accepted: bool) -> None:
+        """Record what arrived, as it arrived (the message's own frame and fields), so a check of
+        the companion's setpoints looks at the autopilot's side of the wire."""
+        if self._setpoint_log is None:
+            return
+        row = {"t": round(self.now, 4), "mono": time.monotonic(), "link": self.links.index(link),
+               "frame": int(msg.coordinate_frame), "type_mask": int(msg.type_mask),
+               "v": [_json_float(msg.vx), _json_float(msg.vy), _json_float(msg.vz)],
+               "yaw_rate": _json_float(msg.yaw_rate), "accepted": bool(accepted)}
+        self._setpoint_log.write(json.dumps(row) + "\n")
+        self._setpoint_log.flush()
+
     def _for_us(self, msg) -> bool:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
@@ -363,8 +380,10 @@ class VehicleSimulator:
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             if self._for_us(msg):
                 sp = decode_setpoint(msg, self.now, self.vehicle)
-                if sp is not None and self.autopilot.accept_setpoint(sp):
+                accepted = sp is not None and self.autopilot.accept_setpoint(sp)
+                if accepted:
                     self.autopilot.on_setpoint(sp, self.now)
+                self._log_setpoint(link, msg, accepted)
         elif kind == "SET_MODE":
             if msg.target_system in (0, self.cfg.sysid):
                 result = self.autopilot.set_mode_from_custom(int(msg.custom_mode), self.now) \
@@ -605,6 +624,12 @@ class VehicleSimulator:
         version = (1 << 24) | (15 << 16) | 255 if self.cfg.autopilot == "px4" else (4 << 24) | (5 << 16) | 255
         link.conn.mav.autopilot_version_send(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
                                              0x5354415452414B00 + self.cfg.seed)
+
+
+def _json_float(value: float) -> float | str:
+    """A float as JSON can hold it: NaN and infinities as strings (what arrived must be kept)."""
+    value = float(value)
+    return value if math.isfinite(value) else repr(value)
 
 
 def main(config: SimConfig, ready_file: str | None = None) -> int:
