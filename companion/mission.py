@@ -393,7 +393,8 @@ class Mission:
     def _tick(self, now: float, dt: float) -> None:
         state = self.link.snapshot()
         inputs = TickInputs(now, dt, tuple(float(v) for v in state.position_ned), float(state.yaw),
-                            bool(self.link.follow_mode_active(state)), state.last_heartbeat)
+                            bool(self.link.follow_mode_active(state)),
+                            state.last_heard if state.last_heartbeat is not None else None)
         with self.lock:
             outcome = self.pipeline.tick(inputs)
             capture = self._last_measured_capture

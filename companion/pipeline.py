@@ -58,7 +58,7 @@ class TickInputs:
     position_ned: tuple[float, float, float]
     yaw: float
     follow_mode_active: bool
-    last_heartbeat: float | None
+    last_heartbeat: float | None  # when the autopilot was last heard from (heartbeat or telemetry)
 
     def to_dict(self) -> dict:
         return {"now": self.now, "dt": self.dt, "position_ned": list(self.position_ned), "yaw": self.yaw,

@@ -61,7 +61,7 @@ class SafetyInputs:
     target_time: float | None  # when the target was last measured (accepted by the filter)
     vehicle_ned: np.ndarray
     follow_mode_active: bool  # the autopilot is in OFFBOARD / GUIDED
-    last_heartbeat: float | None
+    last_heartbeat: float | None  # when the autopilot was last heard from (heartbeat or telemetry)
 
 
 @dataclass

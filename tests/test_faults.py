@@ -66,3 +66,25 @@ def test_an_unknown_row_is_a_clear_error():
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "faults", "--only", "nope"], capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 2 and "unknown fault row" in proc.stderr and "camera_stops" in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+def test_a_link_that_loses_30_percent_keeps_the_follow(tmp_path):
+    """Real time through the project's UDP proxy. With link loss judged by the 1 Hz heartbeat
+    alone, two heartbeats lost in a row (9% per 2 s at 30% loss) stopped the setpoints and PX4
+    failed safe to Hold; judged by any message from the autopilot, the follow goes on."""
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "--log-level", "WARNING", "faults", "--only",
+                           "loss_30pct", "--out", str(tmp_path), "--json"], capture_output=True, text=True,
+                          timeout=600)
+    row = json.loads((tmp_path / "faults.json").read_text())["rows"][0]
+    assert proc.returncode == 0 and row["passed"], row
+    assert row["setpoints_received"] > 100
+
+
+def test_the_link_is_alive_while_any_telemetry_arrives():
+    from companion.vehicle.base import VehicleState
+
+    state = VehicleState(last_heartbeat=10.0, position_time=12.5, attitude_time=11.0)
+    assert state.last_heard == 12.5
+    assert VehicleState().last_heard is None

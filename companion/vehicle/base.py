@@ -46,6 +46,14 @@ class VehicleState:
     def copy(self) -> "VehicleState":
         return copy.deepcopy(self)
 
+    @property
+    def last_heard(self) -> float | None:
+        """When the autopilot was last heard from at all (heartbeat or telemetry): what link-loss
+        detection goes by. A 1 Hz heartbeat alone misses two in a row on a link that loses 30%,
+        while the telemetry at 20-50 Hz shows the link is there."""
+        times = [t for t in (self.last_heartbeat, self.position_time, self.attitude_time) if t is not None]
+        return max(times) if times else None
+
 
 class PoseHistory:
     """Recent (time, roll, pitch, yaw, position) samples, so geometry can use the attitude at a
