@@ -66,9 +66,10 @@ class MavsdkLink:
         self._texts: collections.deque = collections.deque(maxlen=32)  # (serial, text)
         self._text_serial = 0
         self._last_refusal: str | None = None
-        # MAVSDK's own threads run on the wall clock and cannot take part in lockstep: with a
-        # lockstep clock the link waits in simulated time, but its telemetry arrives when
-        # mavsdk_server passes it on, so a lockstep flight over MAVSDK is close, not bit-identical
+        # MAVSDK's own threads run on the wall clock: with a lockstep clock the link waits in
+        # simulated time and allows each step on its own connection (mavsdk_lockstep.py), after
+        # the setpoints it handed MAVSDK; telemetry still arrives when MAVSDK passes it on, so a
+        # lockstep flight over MAVSDK is close to, not bit-identical with, its rerun
         self.clock = clock or MonotonicClock()
 
     def connect(self, timeout: float = 30.0) -> VehicleState:
@@ -82,6 +83,10 @@ class MavsdkLink:
         if system is None:
             raise LinkError(f"MAVSDK found no autopilot on {self.url} within {timeout:.0f} s")
         self.telemetry, self.action, self.offboard = Telemetry(system), Action(system), Offboard(system)
+        if self.clock.simulated:  # the simulator must not run past setpoints still on their way
+            from .mavsdk_lockstep import MavsdkLockstepEndpoint
+
+            self.clock.add_endpoint(MavsdkLockstepEndpoint(system))
         for setter, hz in (("set_rate_position_velocity_ned", 20.0), ("set_rate_attitude_euler", 20.0),
                            ("set_rate_position", 5.0), ("set_rate_in_air", 2.0), ("set_rate_landed_state", 2.0)):
             try:
@@ -272,6 +277,9 @@ class MavsdkLink:
         while self.clock.now() < end:
             if self.follow_mode_active():
                 return
+            # keep the stream alive ourselves until the mode shows: MAVSDK's own re-sends run on the
+            # wall clock, and a simulator in lockstep can pass COM_OF_LOSS_T between two of them
+            self.send_velocity(0.0, 0.0, 0.0, 0.0)
             self.clock.sleep(0.05)
         raise LinkError("offboard started but the flight mode never showed it")
 
