@@ -476,7 +476,10 @@ class _Collector(logging.Handler):
         self.records: list[logging.LogRecord] = []
 
     def emit(self, record: logging.LogRecord) -> None:
-        self.records.append(record)
+        # only the receiver's swallowed exceptions ("ignored <MSG>: <error>"); a warning that a
+        # message was refused on purpose (implausible telemetry) is the link doing its job
+        if record.getMessage().startswith("ignored "):
+            self.records.append(record)
 
 
 class _ThreadExceptions:
@@ -1015,10 +1018,10 @@ class SimFuzzer:
 
 # The findings of the 2026-12-18 full run (docs/experiments/2026-12-18-mavlink-fuzzing.md), by
 # target: a caller may report them apart from new failures (`FuzzReport.new_failures`).
-KNOWN_FINDINGS: dict[str, frozenset[str]] = {
-    "link": frozenset({"state_nonfinite", "state_out_of_range"}),  # ATTITUDE/LOCAL_POSITION_NED stored as sent
-    "gcs": frozenset({"gcs_box", "gcs_no_ack", "handler_exception"}),  # TRACK_POINT box; int(NaN) in REQUEST_MESSAGE
-    "sim": frozenset({"sim_handler_exception"}),  # int(NaN/inf), struct range in the simulator's commands
+KNOWN_FINDINGS: dict[str, frozenset[str]] = {  # none open: each one found was fixed (docs/experiments)
+    "link": frozenset(),
+    "gcs": frozenset(),
+    "sim": frozenset(),
 }
 
 

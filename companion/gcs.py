@@ -45,7 +45,9 @@ class GroundStationInterface:
     def handle(self, msg) -> None:
         cmd = int(msg.command)
         result = mav.MAV_RESULT_ACCEPTED
-        if (cmd == mav.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == mav.MAVLINK_MSG_ID_CAMERA_INFORMATION) \
+        if cmd == mav.MAV_CMD_REQUEST_MESSAGE and not math.isfinite(float(msg.param1)):
+            result = mav.MAV_RESULT_DENIED  # a message id that is no number: refused, and said so
+        elif (cmd == mav.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == mav.MAVLINK_MSG_ID_CAMERA_INFORMATION) \
                 or cmd == mav.MAV_CMD_REQUEST_CAMERA_INFORMATION:
             self._send_information()
         elif cmd == mav.MAV_CMD_CAMERA_TRACK_RECTANGLE:
@@ -59,12 +61,16 @@ class GroundStationInterface:
                 log.info("ground station asks to track rectangle %s", self.requested_box)
         elif cmd == mav.MAV_CMD_CAMERA_TRACK_POINT:
             x, y, r = (float(v) for v in (msg.param1, msg.param2, msg.param3))
-            if not all(map(math.isfinite, (x, y, r))) or not (0 <= x <= 1 and 0 <= y <= 1):
+            # the protocol's ranges: point and radius in 0..1 of the image
+            if not all(map(math.isfinite, (x, y, r))) or not (0 <= x <= 1 and 0 <= y <= 1 and 0 <= r <= 1):
                 result = mav.MAV_RESULT_DENIED
             else:
-                side = max(r, 0.03) * self.width
+                side = min(max(r, 0.03) * self.width, self.width, self.height)
+                # a square around the point, moved inside the image where the point is near an edge
+                left = min(max(x * self.width - side / 2, 0.0), self.width - side)
+                top = min(max(y * self.height - side / 2, 0.0), self.height - side)
                 with self._lock:
-                    self.requested_box = (x * self.width - side / 2, y * self.height - side / 2, side, side)
+                    self.requested_box = (left, top, side, side)
         elif cmd == mav.MAV_CMD_CAMERA_STOP_TRACKING:
             with self._lock:
                 self.stop_requested = True

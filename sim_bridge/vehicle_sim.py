@@ -27,6 +27,7 @@ import math
 import os
 import select
 import signal
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -430,7 +431,11 @@ class VehicleSimulator:
             p += [msg.param5, msg.param6, msg.param7]
         else:
             p += [msg.x / 1e7, msg.y / 1e7, msg.z]
-        result = self._execute(link, cmd, p)
+        try:
+            result = self._execute(link, cmd, p)
+        except (ValueError, OverflowError, struct.error) as exc:  # NaN/inf where an integer goes, ids too large
+            log.debug("command %d refused: %s", cmd, exc)
+            result = M.MAV_RESULT_DENIED  # refused and said so, as the autopilots answer a bad parameter
         log.debug("command %d %s from %d/%d -> result %d", cmd, [round(v, 3) for v in p], msg.get_srcSystem(),
                   msg.get_srcComponent(), result)
         self._ack(link, cmd, result, msg)

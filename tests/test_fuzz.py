@@ -1,10 +1,9 @@
 """MAVLink fuzzing (companion/fuzzing.py): a few thousand seeded packets per target, and the
 harness's own checks, each shown to catch what it is for.
 
-The findings the full run reported (benchmarks/bench_fuzz.py, docs/experiments/
-2026-12-18-mavlink-fuzzing.md) are companion.fuzzing.KNOWN_FINDINGS: the fuzz tests fail on
-anything else, and one strict xfail per finding turns into a failure once the finding is fixed,
-so that KNOWN_FINDINGS is then shrunk."""
+The four findings of the first full run (benchmarks/bench_fuzz.py, docs/experiments/
+2026-12-18-mavlink-fuzzing.md) are fixed, and each has a test of its own below; a finding that is
+known and not yet fixed would go into companion.fuzzing.KNOWN_FINDINGS (empty now)."""
 
 from __future__ import annotations
 
@@ -112,19 +111,16 @@ def test_a_simulator_that_dies_is_reported_with_its_batch():
     assert "seed 5 packets 100..199" in str(died[0])
 
 
-# -- the findings: strict xfails, each fails once its finding is fixed ------------------------------------
-@pytest.mark.xfail(strict=True, reason="FINDING: PymavlinkLink keeps NaN/inf from ATTITUDE and LOCAL_POSITION_NED")
+# -- the findings of the first full run, fixed: each stays a test ------------------------------------
 def test_link_state_stays_finite(link_report):
     assert "state_nonfinite" not in link_report.failure_counts, str(
         next(f for f in link_report.failures if f.check == "state_nonfinite"))
 
 
-@pytest.mark.xfail(strict=True, reason="FINDING: TRACK_POINT gives boxes outside the image")
 def test_ground_station_box_stays_inside_the_image(gcs_report):
     assert "gcs_box" not in gcs_report.failure_counts, str(next(f for f in gcs_report.failures if f.check == "gcs_box"))
 
 
-@pytest.mark.xfail(strict=True, reason="FINDING: REQUEST_MESSAGE with a NaN param1 raises and is never answered")
 def test_every_command_for_the_companion_is_answered():
     from companion.gcs import GroundStationInterface
 
@@ -143,6 +139,5 @@ def test_every_command_for_the_companion_is_answered():
     assert acks and acks[0].result == M.MAV_RESULT_DENIED
 
 
-@pytest.mark.xfail(strict=True, reason="FINDING: the simulator's command handler raises on NaN/inf parameters")
 def test_simulator_answers_every_command(sim_report):
     assert "sim_handler_exception" not in sim_report.failure_counts, str(sim_report.failures[0])

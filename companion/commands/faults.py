@@ -400,10 +400,34 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    ", ".join(r.name for r in ROWS))
     p.add_argument("--out", default="runs/faults", help="output folder")
     p.add_argument("--json", action="store_true", help="print the JSON report instead of the table")
+    p.add_argument("--fuzz", type=int, metavar="N",
+                   help="instead of the rows: N seeded random and mutated MAVLink packets into each of the "
+                        "companion's autopilot link, its ground-station path and the simulator (no crash, no "
+                        "exception out of a thread, nothing non-finite kept, every command answered)")
+    p.add_argument("--seed", type=int, default=0, help="with --fuzz: the packets' seed (a failure names its index)")
     p.set_defaults(run=run)
 
 
+def run_fuzzing(args: argparse.Namespace) -> int:
+    from companion.fuzzing import run_fuzz
+
+    if args.fuzz <= 0:
+        raise CommandError("--fuzz needs a positive packet count")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    reports = run_fuzz(args.fuzz, seed=args.seed, progress=lambda r: print(r.summary(), flush=True))
+    data = {"packets_per_target": args.fuzz, "seed": args.seed, "targets": [r.to_dict() for r in reports],
+            "passed": all(r.passed for r in reports)}
+    (out / "fuzz.json").write_text(json.dumps(data, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(data, indent=2))
+    print(f"{sum(r.passed for r in reports)} of {len(reports)} targets pass; {out / 'fuzz.json'}")
+    return 0 if data["passed"] else 1
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.fuzz is not None:
+        return run_fuzzing(args)
     names = {r.name for r in ROWS}
     unknown = [n for n in (args.only or []) if n not in names]
     if unknown:

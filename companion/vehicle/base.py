@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -53,6 +54,24 @@ class VehicleState:
         while the telemetry at 20-50 Hz shows the link is there."""
         times = [t for t in (self.last_heartbeat, self.position_time, self.attitude_time) if t is not None]
         return max(times) if times else None
+
+
+MAX_POSITION_M, MAX_SPEED_MS, MAX_ANGLE_RAD, MAX_RATE_RADS = 1e6, 1e3, 2 * math.pi, 100.0
+
+
+def telemetry_plausible(msg) -> bool:
+    """ATTITUDE or LOCAL_POSITION_NED fields a vehicle can have: finite, angles within a turn,
+    positions within 1000 km, speeds below 1 km/s. Anything else came from a corrupted or
+    hostile packet (MAVLink's CRC does not stop a sender that means it) and must not reach the
+    geometry or the pose history."""
+    if msg.get_type() == "ATTITUDE":
+        angles = (msg.roll, msg.pitch, msg.yaw)
+        rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+        return all(math.isfinite(v) and abs(v) <= MAX_ANGLE_RAD for v in angles) \
+            and all(math.isfinite(v) and abs(v) <= MAX_RATE_RADS for v in rates)
+    position, velocity = (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)
+    return all(math.isfinite(v) and abs(v) <= MAX_POSITION_M for v in position) \
+        and all(math.isfinite(v) and abs(v) <= MAX_SPEED_MS for v in velocity)
 
 
 class PoseHistory:

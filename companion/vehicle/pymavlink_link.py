@@ -32,7 +32,8 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from ..clock import LockstepClock, MonotonicClock  # noqa: E402
-from .base import LinkError, PoseHistory, VehicleState, arm_when_ready, state_at, wait_for_altitude  # noqa: E402
+from .base import (LinkError, PoseHistory, VehicleState, arm_when_ready, state_at, telemetry_plausible,  # noqa: E402
+                   wait_for_altitude)
 from .urls import parse_mavlink_url  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -77,6 +78,7 @@ class PymavlinkLink:
         self._last_refusal: str | None = None  # the reason ArduPilot gave for the last refused arming
         self._stop = threading.Event()
         self.on_message: Callable[[object], None] | None = None  # e.g. camera-tracking commands
+        self.rejected_telemetry = 0  # ATTITUDE / LOCAL_POSITION_NED refused as implausible
         self.tap = None  # companion.tlog.MavlinkTap: every message in and out, for .tlog and recording
         self.sent_setpoints = 0
         self.clock = clock or MonotonicClock()
@@ -177,6 +179,11 @@ class PymavlinkLink:
                 st.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
                 st.custom_mode = int(msg.custom_mode)
                 st.mode = self._mode_name(int(msg.custom_mode))
+            elif kind in ("LOCAL_POSITION_NED", "ATTITUDE") and not telemetry_plausible(msg):
+                self.rejected_telemetry += 1  # a corrupted or hostile packet: never into geometry
+                if self.rejected_telemetry in (1, 10, 100, 1000):
+                    log.warning("refused %d implausible %s message(s) (non-finite or out of range)",
+                                self.rejected_telemetry, kind)
             elif kind == "LOCAL_POSITION_NED":
                 st.position_ned = np.array([msg.x, msg.y, msg.z])
                 st.velocity_ned = np.array([msg.vx, msg.vy, msg.vz])
