@@ -42,7 +42,7 @@ def test_demo_model_keeps_the_target_in_view_for_the_whole_mission(tmp_path):
     assert r["end_state"] == "hold", (keep, r["safety_events"])
     # the camera's 20 Hz in simulated time, each frame tracked within its 50 ms (40 ms charged)
     assert r["lockstep"] and r["sim_latency_ms"] == 40.0, keep
-    assert r["frames"] == 20 * 120, keep
+    assert r["frames"] == 20 * 120 + 1, keep  # and the one tracked as the follow starts, before the setpoints
     assert r["torch_threads"] == max(1, (os.cpu_count() or 1) - 1), keep
     assert r["in_view_fraction"] >= 0.95, (keep, r)
     assert r["tracker_iou_mean"] > 0.5, (keep, r)

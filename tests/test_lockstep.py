@@ -158,7 +158,7 @@ def test_a_lockstep_flight_is_the_same_twice(tmp_path, autopilot):
     r = _assert_same_flight(tmp_path, "--autopilot", autopilot, "--tracker", "truth", "--seconds", "12", "--seed", "4")
     assert r["lockstep"] and r["sim_latency_ms"] == 5.0
     assert r["end_state"] == "hold" and r["in_view_fraction"] == 1.0, r
-    assert r["frames"] == 12 * 20  # the camera's 20 Hz grid in simulated time, every frame processed
+    assert r["frames"] == 12 * 20 + 1  # the 20 Hz grid in simulated time, every frame (+1 as the follow starts)
     assert r["setpoint_rate_hz"] == pytest.approx(20.0, abs=0.01)
 
 
@@ -168,14 +168,14 @@ def test_a_lockstep_flight_with_the_spiking_model_is_the_same_twice(tmp_path):
                             "--sim-latency-ms", "60")
     assert r["sim_latency_ms"] == 60.0 and r["end_state"] == "hold", r
     # one frame each 60 ms of charged tracking, on the camera's 50 ms grid: every second frame
-    assert r["frames"] == 8 * 10
+    assert r["frames"] == 8 * 10 + 1
 
 
 def test_lockstep_needs_the_embedded_simulator(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--connect", "udpin:127.0.0.1:1",
                            "--lockstep", "--source", "0", "--box", "1,1,5,5", "--report", str(tmp_path / "r.json")],
                           capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and "--lockstep needs --sim" in proc.stderr, proc.stderr[-2000:]
+    assert proc.returncode == 2 and "--lockstep needs the embedded simulator" in proc.stderr, proc.stderr[-2000:]
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--sim", "--sim-latency-ms", "20",
                            "--report", str(tmp_path / "r.json")], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "--sim-latency-ms needs --lockstep" in proc.stderr, proc.stderr[-2000:]

@@ -59,7 +59,7 @@ def test_statrack_missions_flies_each_seed_and_writes_the_scorecard(tmp_path):
     assert report["aggregate"]["missions"] == 2
     assert [m["seed"] for m in report["missions"]] == [1, 2]
     for m in report["missions"]:
-        assert m["frames"] == 6 * 20 and m["end_state"] == "hold", m
+        assert m["frames"] == 6 * 20 + 1 and m["end_state"] == "hold", m
         flight = json.loads((out / f"seed_{m['seed']}" / "report.json").read_text())
         assert flight["lockstep"] and flight["seed"] == m["seed"]
     assert (out / "scorecard.png").stat().st_size > 1000
