@@ -48,7 +48,7 @@ def test_a_separately_started_simulator_is_flown_with_its_rendered_world(tmp_pat
     r = json.loads(report.read_text())
     assert r["end_state"] == "hold" and r["simulated"] and r["lockstep"], r
     assert r["in_view_fraction"] >= 0.95 and r["distance_error_m"]["rms"] < 2.5, r
-    assert 20 * 20 <= r["frames"] <= 20 * 20 + 1  # the camera at 20 Hz of simulated time
+    assert 20 * 20 <= r["frames"] <= 20 * 20 + 2  # the camera at 20 Hz of simulated time, and the follow's first
 
 
 @pytest.fixture(scope="module")
