@@ -64,6 +64,20 @@ def test_statrack_missions_flies_each_seed_and_writes_the_scorecard(tmp_path):
         assert flight["lockstep"] and flight["seed"] == m["seed"]
     assert (out / "scorecard.png").stat().st_size > 1000
     assert "| seed | in view |" in (out / "scorecard.md").read_text()
+    # --resume keeps the finished seeds (a lockstep mission is the same on a rerun) and flies the new one
+    again = subprocess.run([sys.executable, "-m", "companion.cli", "missions", "--scenario", "random", "--seeds",
+                            "1-3", "--tracker", "truth", "--seconds", "6", "--out", str(out), "--no-progress",
+                            "--resume"], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert again.stderr.count("kept the earlier lockstep mission's report") == 2, again.stderr[-3000:]
+    resumed = json.loads((out / "scorecard.json").read_text())
+    assert [m["seed"] for m in resumed["missions"]] == [1, 2, 3]
+    assert resumed["missions"][:2] == report["missions"]
+    # other settings (here the follow time) fly anew
+    other = subprocess.run([sys.executable, "-m", "companion.cli", "missions", "--scenario", "random", "--seeds", "1",
+                            "--tracker", "truth", "--seconds", "5", "--out", str(out), "--no-progress", "--resume"],
+                           capture_output=True, text=True, timeout=600)
+    assert other.returncode == 0 and "kept the earlier" not in other.stderr
 
 
 def test_missions_refuses_bad_arguments(tmp_path):

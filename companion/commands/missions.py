@@ -44,6 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fly-arg", action="append", default=[], metavar="ARG",
                    help="one more argument for every statrack fly, e.g. --fly-arg=--filter "
                         "--fly-arg=box_gate_mahalanobis=6 (repeatable)")
+    p.add_argument("--resume", action="store_true",
+                   help="lockstep only: keep each seed whose report an earlier run with the same settings left "
+                        "under --out (a lockstep mission is the same on every run), fly the others")
     p.add_argument("--record", action="store_true", help="record every mission (MCAP under --out/seed_N/)")
     p.add_argument("--out", default="runs/missions", help="output folder")
     p.add_argument("--json", action="store_true", help="print the JSON report")
@@ -73,8 +76,46 @@ def fly_command(args: argparse.Namespace, seed: int, folder: Path, threads: int)
     return cmd + list(args.fly_arg)
 
 
+def _reusable(args: argparse.Namespace, seed: int, folder: Path) -> dict | None:
+    """An earlier lockstep mission's report for this seed and these settings, if there is one."""
+    report_path, command_path = folder / "report.json", folder / "command.json"
+    if not report_path.is_file():
+        return None
+    try:
+        report = json.loads(report_path.read_text())
+        command = json.loads(command_path.read_text()) if command_path.is_file() else None
+    except (OSError, ValueError):
+        return None
+    wanted = {"seed": seed, "tracker_spec": args.tracker, "autopilot": args.autopilot, "link": args.link,
+              "lockstep": True, "seconds": args.seconds}
+    found = {"seed": report.get("seed"), "tracker_spec": (command or {}).get("tracker", args.tracker),
+             "autopilot": report.get("autopilot"), "link": report.get("link"), "lockstep": report.get("lockstep"),
+             "seconds": report.get("config", {}).get("seconds")}
+    if found != wanted or (command is not None and command.get("argv") != _comparable(fly_command(args, seed,
+                                                                                                  folder, 1))):
+        return None
+    return report
+
+
+def _comparable(cmd: list[str]) -> list[str]:
+    """A fly command without what does not change the flight (the thread count, in lockstep)."""
+    out, skip = [], False
+    for word in cmd[1:]:
+        if skip:
+            skip = False
+            continue
+        if word == "--threads":
+            skip = True
+            continue
+        out.append(word)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     from companion.scorecard import failed_row, row_from_report, write_outputs
+
+    if args.resume and not args.lockstep:
+        raise CommandError("--resume needs lockstep: a real-time mission is not the same on a rerun")
 
     try:
         seeds = parse_seeds(args.seeds)
@@ -99,7 +140,11 @@ def run(args: argparse.Namespace) -> int:
     def fly_one(seed: int):
         folder = out / f"seed_{seed}"
         folder.mkdir(parents=True, exist_ok=True)
+        if args.resume and (kept := _reusable(args, seed, folder)) is not None:
+            log.info("seed %d: kept the earlier lockstep mission's report", seed)
+            return row_from_report(seed, kept)
         cmd = fly_command(args, seed, folder, threads)
+        (folder / "command.json").write_text(json.dumps({"argv": _comparable(cmd), "tracker": args.tracker}) + "\n")
         with open(folder / "fly.log", "w") as log_file:
             proc = subprocess.run(cmd, stdout=log_file, stderr=subprocess.STDOUT)
         report_path = folder / "report.json"
