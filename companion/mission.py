@@ -394,7 +394,7 @@ class Mission:
         state = self.link.snapshot()
         inputs = TickInputs(now, dt, tuple(float(v) for v in state.position_ned), float(state.yaw),
                             bool(self.link.follow_mode_active(state)),
-                            state.last_heard if state.last_heartbeat is not None else None)
+                            state.last_heard if state.last_heartbeat is not None else None, state.last_heartbeat)
         with self.lock:
             outcome = self.pipeline.tick(inputs)
             capture = self._last_measured_capture

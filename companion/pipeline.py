@@ -59,16 +59,19 @@ class TickInputs:
     yaw: float
     follow_mode_active: bool
     last_heartbeat: float | None  # when the autopilot was last heard from (heartbeat or telemetry)
+    mode_time: float | None = None  # when its flight mode was last reported (its heartbeat); None: not known
 
     def to_dict(self) -> dict:
         return {"now": self.now, "dt": self.dt, "position_ned": list(self.position_ned), "yaw": self.yaw,
-                "follow_mode_active": self.follow_mode_active, "last_heartbeat": self.last_heartbeat}
+                "follow_mode_active": self.follow_mode_active, "last_heartbeat": self.last_heartbeat,
+                "mode_time": self.mode_time}
 
     @classmethod
     def from_dict(cls, data: Mapping) -> "TickInputs":
-        hb = data["last_heartbeat"]
+        hb, mode = data["last_heartbeat"], data.get("mode_time")  # recordings before mode_time: not known
         return cls(float(data["now"]), float(data["dt"]), tuple(float(v) for v in data["position_ned"]),
-                   float(data["yaw"]), bool(data["follow_mode_active"]), None if hb is None else float(hb))
+                   float(data["yaw"]), bool(data["follow_mode_active"]), None if hb is None else float(hb),
+                   None if mode is None else float(mode))
 
 
 @dataclass(frozen=True)
@@ -171,7 +174,8 @@ class FollowPipeline:
             except (ValueError, FloatingPointError):
                 setpoint = None
         out, action = self.governor.decide(SafetyInputs(x.now, setpoint, self.pipeline_time, self.target_time,
-                                                        position, x.follow_mode_active, x.last_heartbeat))
+                                                        position, x.follow_mode_active, x.last_heartbeat,
+                                                        x.mode_time))
         if setpoint is not None and out != setpoint:
             # The governor overrode the controller (zero, clamp, nothing sent): its rate limiter must
             # start from what the vehicle was told, or the first setpoint after a resume jumps.

@@ -62,6 +62,7 @@ class SafetyInputs:
     vehicle_ned: np.ndarray
     follow_mode_active: bool  # the autopilot is in OFFBOARD / GUIDED
     last_heartbeat: float | None  # when the autopilot was last heard from (heartbeat or telemetry)
+    mode_time: float | None = None  # when the flight mode was last reported (None: take it as current)
 
 
 @dataclass
@@ -73,6 +74,7 @@ class SafetyGovernor:
     escalated: str = CONTINUE
     commanded_exit: bool = False  # the companion itself put the vehicle in Hold (lost ladder)
     _started_at: float | None = None  # a target never measured counts as lost from the first decision
+    _lost_at: float | None = None  # when the link was found lost
     _active_flags: set = field(default_factory=set)
 
     def _event(self, now: float, kind: str, detail: str, once: bool = True) -> None:
@@ -91,8 +93,12 @@ class SafetyGovernor:
             return None, RELEASE
         if x.last_heartbeat is None or x.now - x.last_heartbeat > cfg.link_timeout_s:
             if not self.link_lost:
-                self.link_lost = True
-                self._event(x.now, "link_lost", f"no autopilot heartbeat for {cfg.link_timeout_s:.1f} s")
+                self.link_lost, self._lost_at = True, x.now
+                self._event(x.now, "link_lost", f"nothing heard from the autopilot for {cfg.link_timeout_s:.1f} s")
+            return None, CONTINUE
+        if self.link_lost and x.mode_time is not None and self._lost_at is not None and x.mode_time <= self._lost_at:
+            # heard again, but its mode is from before the loss: the autopilot has most likely failed
+            # safe meanwhile; nothing is sent until a fresh heartbeat says which mode it is in
             return None, CONTINUE
         if self.link_lost:
             self.link_lost = False

@@ -123,3 +123,26 @@ def test_pose_history_interpolates_to_the_capture_time():
     assert np.allclose(pos, (1.0, 0.0, -10.0))
     st = state_at(VehicleState(), h, 5.0)
     assert st.roll == pytest.approx(0.2) and st.position_ned[0] == pytest.approx(2.0)
+
+
+def test_after_a_link_loss_nothing_is_sent_until_a_fresh_heartbeat_tells_the_mode():
+    """Telemetry can come back before the next heartbeat: the mode the companion knows is then from
+    before the loss (the autopilot has most likely failed safe meanwhile), so it sends nothing
+    until a heartbeat after the loss says the mode."""
+    import numpy as np
+
+    from companion.control import VelocitySetpoint
+    from companion.safety import RELEASE, SafetyGovernor, SafetyInputs
+
+    gov = SafetyGovernor()
+    sp = VelocitySetpoint(1.0, 0.0, 0.0, 0.0)
+
+    def decide(now, heard, mode_time, follow=True):
+        return gov.decide(SafetyInputs(now, sp, now, now, np.zeros(3), follow, heard, mode_time))
+
+    assert decide(1.0, 1.0, 1.0)[0] is not None
+    assert decide(4.0, 1.0, 1.0)[0] is None and gov.link_lost  # nothing heard for 3 s
+    out, _ = decide(9.0, 9.0, 1.0)  # telemetry back, the mode still the one from before
+    assert out is None and gov.link_lost
+    out, action = decide(9.5, 9.5, 9.4, follow=False)  # a fresh heartbeat: the autopilot is in Hold
+    assert out is None and action == RELEASE and not gov.link_lost

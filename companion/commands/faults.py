@@ -253,8 +253,8 @@ def _bad_rectangles_refused(result, row) -> list[str]:
 
 ROWS: tuple[Row, ...] = (
     Row("link_cut_5s", "the link is cut for 5 s: link_lost within 2.6 s; PX4 fails safe to Hold; when the link is "
-        "back the companion sees the Hold and releases control for good",
-        _cut_for(5.0), _cut_recovers, ("link_lost",), max_time_to_safe_s=2.6,
+        "back the companion sends nothing until a fresh heartbeat shows the Hold, then releases control for good",
+        _cut_for(5.0), _cut_recovers, ("link_lost",), max_time_to_safe_s=2.6, zero_window=(0.0, None),
         flight=dict(lockstep=False, seconds=14.0, proxy=dict())),
     Row("link_cut_for_good", "the link is cut for good: link_lost within 2.6 s; PX4 fails safe to Hold; nothing "
         "reaches the vehicle after the cut", _cut_for(None), _cut_fails_safe, ("link_lost",),
