@@ -239,7 +239,10 @@ class PymavlinkLink:
         return state_at(self.snapshot(), self.history, t)
 
     # -- commands ----------------------------------------------------------------------------
-    def command(self, command: int, *params: float, timeout: float = 3.0, tries: int = 3) -> int:
+    def command(self, command: int, *params: float, timeout: float = 5.0, tries: int = 10) -> int:
+        """COMMAND_LONG until its COMMAND_ACK, resent (confirmation counting up, as MAVSDK and ground
+        stations do) every timeout/tries s: on a radio that loses 30% each way a command and its ACK
+        both arrive only half the time, and three tries still failed one mission start in eight."""
         p = list(params) + [0.0] * (7 - len(params))
         for attempt in range(tries):
             while not self._acks.empty():
@@ -361,10 +364,16 @@ class PymavlinkLink:
     def start_follow(self) -> None:
         """PX4: stream setpoints, then OFFBOARD. ArduPilot: GUIDED (setpoints only once airborne)."""
         if self.autopilot == "px4":
-            for _ in range(10):
-                self.send_velocity(0.0, 0.0, 0.0, 0.0)
-                self.clock.sleep(0.05)
-            result = self._set_px4_mode(PX4_OFFBOARD)
+            # PX4 refuses OFFBOARD (TEMPORARILY_REJECTED) until a setpoint stream has arrived; on a
+            # lossy link that takes longer: keep streaming and ask again, to a deadline
+            end = self.clock.now() + 5.0
+            while True:
+                for _ in range(10):
+                    self.send_velocity(0.0, 0.0, 0.0, 0.0)
+                    self.clock.sleep(0.05)
+                result = self._set_px4_mode(PX4_OFFBOARD)
+                if result != mav.MAV_RESULT_TEMPORARILY_REJECTED or self.clock.now() > end:
+                    break
         else:
             result = self._set_ap_mode(AP_GUIDED)
         if result != mav.MAV_RESULT_ACCEPTED:
