@@ -58,7 +58,9 @@ def _restart_simulator(ctx) -> None:
 
 
 def _restart_released(result, row) -> list[str]:
-    problems = _expect("link_lost", end=("released", "failed"))(result, row)
+    # a restart quicker than the link timeout shows no link_lost: the new autopilot's heartbeat (not
+    # in the follow mode) releases control instead; either way it must get nothing
+    problems = _expect(end=("released", "failed"))(result, row)
     restart = result.store.get("restart_at")
     after = [sp for sp in result.setpoints if restart is not None and sp["mono"] - result.mission_t0 > restart + 0.5]
     if after:
@@ -259,9 +261,9 @@ ROWS: tuple[Row, ...] = (
     Row("link_cut_for_good", "the link is cut for good: link_lost within 2.6 s; PX4 fails safe to Hold; nothing "
         "reaches the vehicle after the cut", _cut_for(None), _cut_fails_safe, ("link_lost",),
         max_time_to_safe_s=2.6, flight=dict(lockstep=False, seconds=8.0, proxy=dict())),
-    Row("simulator_restarts", "the autopilot process is killed and started again: link_lost within 2.6 s; the "
-        "restarted autopilot (on the ground, disarmed) gets no setpoint", _restart_simulator, _restart_released,
-        ("link_lost",), max_time_to_safe_s=2.6, flight=dict(lockstep=False, seconds=14.0)),
+    Row("simulator_restarts", "the autopilot process is killed and started again: link_lost, or the new "
+        "autopilot's heartbeat, releases control within 2.6 s; the restarted autopilot (on the ground, disarmed) "
+        "gets no setpoint", _restart_simulator, _restart_released, ("link_lost", "takeover"), max_time_to_safe_s=2.6, flight=dict(lockstep=False, seconds=14.0)),
     Row("loss_30pct", "30% of the datagrams lost both ways: the follow goes on", None, _following_on(0.9),
         flight=dict(lockstep=False, seconds=12.0, proxy=dict(loss=0.3))),
     Row("delay_200ms", "200 ms delay with 50 ms jitter (reordering) both ways: the follow goes on", None,
