@@ -56,18 +56,18 @@ class VehicleState:
         return max(times) if times else None
 
 
-MAX_POSITION_M, MAX_SPEED_MS, MAX_ANGLE_RAD, MAX_RATE_RADS = 1e6, 1e3, 2 * math.pi, 100.0
+MAX_POSITION_M, MAX_SPEED_MS, MAX_RATE_RADS = 1e6, 1e3, 100.0
 
 
 def telemetry_plausible(msg) -> bool:
-    """ATTITUDE or LOCAL_POSITION_NED fields a vehicle can have: finite, angles within a turn,
-    positions within 1000 km, speeds below 1 km/s. Anything else came from a corrupted or
+    """ATTITUDE or LOCAL_POSITION_NED fields a vehicle can have: finite, roll and pitch within half
+    a turn, yaw within a turn (some send 0..2 pi), positions within 1000 km, speeds below 1 km/s. Anything else came from a corrupted or
     hostile packet (MAVLink's CRC does not stop a sender that means it) and must not reach the
     geometry or the pose history."""
     if msg.get_type() == "ATTITUDE":
-        angles = (msg.roll, msg.pitch, msg.yaw)
+        limits = ((msg.roll, math.pi), (msg.pitch, math.pi), (msg.yaw, 2 * math.pi))
         rates = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
-        return all(math.isfinite(v) and abs(v) <= MAX_ANGLE_RAD for v in angles) \
+        return all(math.isfinite(v) and abs(v) <= limit for v, limit in limits) \
             and all(math.isfinite(v) and abs(v) <= MAX_RATE_RADS for v in rates)
     position, velocity = (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz)
     return all(math.isfinite(v) and abs(v) <= MAX_POSITION_M for v in position) \
