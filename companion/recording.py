@@ -89,6 +89,9 @@ class RecordingConfig:
             raise RecordingError(f"image fps must be positive, got {self.image_fps}")
 
 
+_ANNOTATIONS_HAVE_TIMESTAMP = "timestamp" in ImageAnnotations.DESCRIPTOR.fields_by_name
+
+
 def _json_schema(name: str) -> bytes:
     return json.dumps({"title": name, "type": "object"}).encode()
 
@@ -257,7 +260,10 @@ class Recorder:
             points = [PointsAnnotation(timestamp=_stamp(ns), type=PointsAnnotation.Type.LINE_LOOP,
                                        points=_box_points(box), outline_color=_COLOURS[name], thickness=2.0)
                       for name, box in zip(("tracker", "filter", "truth"), payload) if box is not None]
-            data = ImageAnnotations(timestamp=_stamp(ns), points=points).SerializeToString()
+            annotations = ImageAnnotations(points=points)  # each box carries its own timestamp too
+            if _ANNOTATIONS_HAVE_TIMESTAMP:  # foxglove-schemas-protobuf 0.4 on; 0.3 has no such field
+                annotations.timestamp.CopyFrom(_stamp(ns))
+            data = annotations.SerializeToString()
         elif kind == "log":
             name, detail = payload
             data = Log(timestamp=_stamp(ns), level=Log.Level.WARNING, message=detail, name=name).SerializeToString()
