@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -24,16 +23,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from companion.fuzzing import TARGETS, FuzzReport, run_fuzz  # noqa: E402
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
+from tracker.bench import cpu_model  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", metavar="FILE", help="write the reports as JSON")
     args = parser.parse_args(argv)
     targets = [t for t in args.targets.split(",") if t]
-    print(f"{cpu_name()}, {os.cpu_count()} CPUs; {args.packets} packets per target, seed {args.seed}", flush=True)
+    print(f"{cpu_model()}, {os.cpu_count()} CPUs; {args.packets} packets per target, seed {args.seed}", flush=True)
 
     def show(report: FuzzReport) -> None:
         print(report.summary(), flush=True)
@@ -57,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     passed = all(r.passed for r in reports)
     print(f"{'PASS' if passed else 'FAIL'}: {len(reports)} targets in {wall:.0f} s", flush=True)
     if args.json:
-        out = {"cpu": cpu_name(), "cpus": os.cpu_count(), "packets": args.packets, "seed": args.seed,
+        out = {"cpu": cpu_model(), "cpus": os.cpu_count(), "packets": args.packets, "seed": args.seed,
                "wall_s": round(wall, 1), "passed": passed, "targets": {r.target: r.to_dict() for r in reports}}
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(out, indent=2, default=str) + "\n")

@@ -15,22 +15,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
+from tracker.bench import cpu_model  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json")
     args = parser.parse_args(argv)
-    print(f"{cpu_name()}, {os.cpu_count()} CPUs; demo scenario, seed {args.seed}, {args.seconds:g} s follow")
+    print(f"{cpu_model()}, {os.cpu_count()} CPUs; demo scenario, seed {args.seed}, {args.seconds:g} s follow")
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in [t for t in args.trackers.split(",") if t]:
@@ -63,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{100 * (r['in_view_fraction'] or 0):.1f}%, end {r['end_state']}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({"cpu": cpu_name(), "results": results}, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps({"cpu": cpu_model(), "results": results}, indent=2) + "\n")
     return 0
 
 

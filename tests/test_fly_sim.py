@@ -12,11 +12,11 @@ is marked `realtime`.
 """
 
 import math
-import time
 
 import pytest
 
 from companion.clock import LockstepClock, MonotonicClock
+from companion.commands.fault_flight import wait_on_clock
 from companion.commands.sim import loopback_links
 from companion.control import FollowConfig
 from companion.gcs import GroundStationInterface
@@ -41,15 +41,11 @@ BOOT = {"px4": 2.0, "ardupilot": 4.0}
 
 
 def wait_sim(clock, predicate, timeout_s: float, what: str, step_s: float = 0.05):
-    """Poll `predicate` every `step_s` of the mission's clock (simulated time in lockstep) until it
-    holds; `timeout_s` is in the same time, and a wall-clock guard catches a clock that stopped."""
-    end, wall_end = clock.now() + timeout_s, time.monotonic() + 120.0
-    while clock.now() < end and time.monotonic() < wall_end:
-        value = predicate()
-        if value:
-            return value
-        clock.sleep(step_s)
-    raise AssertionError(f"timed out waiting for {what}")
+    """Poll on the mission's clock (the harness's poller; a timeout fails the test)."""
+    try:
+        return wait_on_clock(clock, predicate, timeout_s, what, step_s)
+    except TimeoutError as exc:
+        raise AssertionError(str(exc)) from None
 
 
 def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, fault=None, fault_after=6.0,
