@@ -11,6 +11,9 @@ With a lockstep clock (the companion's `companion.clock.LockstepClock`, passed i
 bridge's link is a lockstep endpoint too: it allows each simulated step, asks for its telemetry
 at simulated times, and the clock waits until its receiver has seen the simulator's end-of-step
 marker, so a frame rendered at simulated time t sees exactly the telemetry sent up to t.
+
+With `signing` the bridge's link is signed like the companion's own (an autopilot with signing
+on drops its unsigned stream requests and lockstep allowances) and accepts only signed telemetry.
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
+
+from mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from .camera import Camera, CameraConfig, Pose, RenderedFrame  # noqa: E402
 from .world import World, WorldConfig  # noqa: E402
@@ -116,7 +121,8 @@ class SimCameraBridge:
 
     def __init__(self, url: str, world: World | None = None, camera: CameraConfig | None = None,
                  telemetry_hz: float = 50.0, target_system: int = 1, seed: int = 0, clock=None,
-                 images: bool = True, world_time: Callable[[Pose], float] | None = None) -> None:
+                 images: bool = True, world_time: Callable[[Pose], float] | None = None,
+                 signing: SigningConfig | None = None) -> None:
         self.url = url
         # the world's time for a pose (None: the autopilot's boot clock itself, as the embedded
         # simulator started with the companion has it)
@@ -128,6 +134,7 @@ class SimCameraBridge:
         self.poses = PoseBuffer()
         # tcp: the simulator may still be starting: ten one-second tries, not pymavlink's three
         self.conn = mavutil.mavlink_connection(url, source_system=target_system, source_component=100, retries=10)
+        self.signing = enable_signing(self.conn, signing, f"camera link {url}")
         self.gimbal_pitch_deg: float | None = None
         self.clock = clock  # None: the wall clock
         # False: frames carry the truth only (no image), for a tracker that reads only the truth and
@@ -231,6 +238,8 @@ class SimCameraBridge:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
+        if self.signing is not None:
+            self.signing.log_summary()
         try:
             self.conn.close()
         except OSError:

@@ -39,6 +39,8 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
+from mavlink_signing import SigningConfig, enable_signing  # noqa: E402
+
 from .autopilot import ArduCopter, Behaviour, decode_setpoint, make_personality  # noqa: E402
 from .physics import Multicopter, VehicleLimits  # noqa: E402
 
@@ -88,6 +90,7 @@ class SimConfig:
     compid: int = 1
     lockstep: bool = False
     setpoint_log: str | None = None  # a JSON line appended for every velocity setpoint received (what the vehicle got)
+    signing: SigningConfig | None = None  # MAVLink 2 signing on every link: unsigned packets are dropped
 
     def resolved_urls(self) -> list[str]:
         return self.urls or list(DEFAULT_URLS[self.autopilot])
@@ -97,11 +100,15 @@ class SimConfig:
 
 
 class Link:
-    """One MAVLink endpoint with its own message intervals (as each SITL link has)."""
+    """One MAVLink endpoint with its own message intervals (as each SITL link has), and with
+    signing its own signing state (per-stream timestamps), as each channel of an autopilot has."""
 
-    def __init__(self, url: str, sysid: int, compid: int, streams_hz: dict[int, float]) -> None:
+    def __init__(self, url: str, sysid: int, compid: int, streams_hz: dict[int, float],
+                 signing: SigningConfig | None = None) -> None:
         self.url = url
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid, autoreconnect=True)
+        # what fails the signature check arrives as BAD_DATA, which poll() drops (and never routes)
+        self.signing = enable_signing(self.conn, signing, f"simulator link {url}")
         self.intervals: dict[int, float] = {mid: 1.0 / hz for mid, hz in streams_hz.items()}
         self.next_due: dict[int, float] = {}
         self.bad_packets = 0
@@ -132,7 +139,8 @@ class VehicleSimulator:
         self.rng = np.random.default_rng(config.seed)
         self.params: dict[str, float] = self._default_params()
         default_streams = PX4_DEFAULT_STREAMS_HZ if config.autopilot == "px4" else {}
-        self.links = [Link(u, config.sysid, config.compid, default_streams) for u in config.resolved_urls()]
+        self.links = [Link(u, config.sysid, config.compid, default_streams, config.signing)
+                      for u in config.resolved_urls()]
         self._setpoint_log = open(config.setpoint_log, "a") if config.setpoint_log else None
         self.running = False
         self._last_heartbeat = -math.inf
@@ -213,6 +221,8 @@ class VehicleSimulator:
                     time.sleep(delay)
         finally:
             for link in self.links:
+                if link.signing is not None:
+                    link.signing.log_summary()
                 try:
                     link.conn.close()
                 except OSError:

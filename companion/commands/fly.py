@@ -18,6 +18,7 @@ from tracker.paths import DEFAULT_PATH, DEFAULT_POSTPROCESS, PATHS, POSTPROCESS
 
 from .common import CommandError, parse_box
 from .preflight import SIM_SOURCE, check_box, check_source_spec, check_tracker, is_sim_source, probe_frame
+from .signing import OPTION as SIGNING_OPTION, add_signing_argument, signing_from_args
 from .threads import add_threads_argument, apply_threads
 
 if TYPE_CHECKING:
@@ -64,6 +65,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="with --connect --link mavsdk: a second MAVLink connection to the autopilot for the ground "
                         "station's camera-tracking protocol (MAVSDK keeps its own connection to itself; the pymavlink "
                         "link carries the protocol)")
+    add_signing_argument(p, "the autopilot link (--link pymavlink; MAVSDK cannot sign), the ground station's "
+                            "commands that reach the companion on it, and with --sim the simulator's links")
     p.add_argument("--allow-untrained", action="store_true",
                    help="with --connect: fly a spiking tracker with fresh (untrained) weights anyway")
     p.add_argument("--tracker", default="demo",
@@ -133,6 +136,8 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
     extra = ["--seed", str(args.seed)]
     if args.lockstep:
         extra += ["--lockstep"]
+    if args.signing_key is not None:  # the file, not the key: a command line is visible to every user
+        extra += [SIGNING_OPTION, str(Path(args.signing_key).resolve())]
     if args.sim_boot_time is not None:
         extra += ["--boot-time", str(args.sim_boot_time)]
     proc = start_simulator(args.autopilot, sim_urls, extra, log_level="WARNING")  # returns once it listens
@@ -235,6 +240,9 @@ def check_arguments(args: argparse.Namespace) -> None:
 
     if args.source_fps is not None and not (args.source_fps > 0 and args.source_fps <= 1000):
         raise CommandError(f"--source-fps must be a positive frame rate, got {args.source_fps:g}")
+    if args.signing_key is not None and args.link == "mavsdk":
+        raise CommandError(f"{SIGNING_OPTION} needs --link pymavlink: MAVSDK cannot sign MAVLink (the mavsdk package "
+                           "has no signing setting), so its link would be refused by a signing autopilot")
     if args.sim or is_sim_source(args.source):
         if args.camera or args.hfov is not None:
             raise CommandError("--camera and --hfov describe a real camera: the simulated one has its own")
@@ -320,6 +328,7 @@ def run(args: argparse.Namespace) -> int:
     from companion.tlog import MavlinkTap
 
     check_arguments(args)
+    signing = signing_from_args(args)  # pre-flight: a bad key file is refused before anything loads or connects
     record_path = _recording_path(args)
     if args.tlog and args.link != "pymavlink":
         raise CommandError("--tlog needs --link pymavlink (MAVSDK keeps its MAVLink traffic to itself)")
@@ -373,7 +382,7 @@ def run(args: argparse.Namespace) -> int:
             world_time = None if args.sim else StartWhenUp(height_m=0.8 * args.height)
             try:
                 bridge = SimCameraBridge(cam_url, world, cam_cfg, seed=args.seed, clock=clock, images=images,
-                                         world_time=world_time)
+                                         world_time=world_time, signing=signing)
             except Exception as exc:  # pymavlink raises many types for refused sockets
                 raise CommandError(f"--source {args.source or cam_url}: cannot open the simulator's camera link: "
                                    f"{exc}") from None
@@ -384,7 +393,8 @@ def run(args: argparse.Namespace) -> int:
             source = (FolderSource(args.source, fps=args.source_fps, clock=clock) if Path(args.source).is_dir()
                       else VideoSource(args.source, fps=args.source_fps))
         try:
-            link = (MavsdkLink if args.link == "mavsdk" else PymavlinkLink)(api_url, args.autopilot, clock=clock)
+            link = (MavsdkLink(api_url, args.autopilot, clock=clock) if args.link == "mavsdk"
+                    else PymavlinkLink(api_url, args.autopilot, clock=clock, signing=signing))
             if not args.sim:  # pre-flight: the autopilot answers before anything is asked of it
                 with clock.participant():  # in lockstep, the simulator's time moves while we wait
                     link.connect(timeout=30.0)

@@ -17,6 +17,7 @@ from pathlib import Path
 from sim_bridge.boot_times import describe as describe_boot_times
 
 from .common import CommandError
+from .signing import add_signing_argument, signing_from_args
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ready-file", metavar="PATH",
                    help="write this file once every link is open (TCP servers listening): for a script or "
                         "service that starts the simulator and must wait for it")
+    add_signing_argument(p, "every --mavlink link")
     p.set_defaults(run=run)
 
 
@@ -64,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.speed <= 0:
         raise CommandError("--speed must be positive")
+    signing = signing_from_args(args)  # a bad key file is refused before any link opens
     for url in args.mavlink or []:
         if not url.startswith(("udpout:", "udpin:", "tcpin:", "tcp:", "udp:")):
             raise CommandError(f"unsupported MAVLink URL {url!r}; use udpout:HOST:PORT, udpin:HOST:PORT or "
@@ -71,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     config = SimConfig(autopilot=args.autopilot, urls=args.mavlink or [], speed=args.speed, seed=args.seed,
                        lockstep=args.lockstep, setpoint_log=args.setpoint_log,
                        boot_time_s=args.boot_time, wind_ned=_floats(args.wind, 3, "--wind"),
-                       home=_floats(args.home, 3, "--home") if args.home else None)
+                       home=_floats(args.home, 3, "--home") if args.home else None, signing=signing)
     return main(config, ready_file=args.ready_file)
 
 

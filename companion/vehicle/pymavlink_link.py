@@ -13,6 +13,10 @@ lockstep clock the link is also a lockstep endpoint: it allows each simulated st
 the companion sent before it (so a setpoint always lands in the step it was sent in), and the
 clock waits until the receiver has handled everything up to the simulator's end-of-step marker;
 messages are stamped with their own time_boot_ms, or else with the step's end.
+
+With `signing` (MAVLink 2 signing, `mavlink_signing`) every packet sent is signed and a packet
+without a valid, newer signature is dropped before it is handled: telemetry, ACKs and the ground
+station's camera-tracking commands, which arrive on this link too, alike.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
+
+from mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from ..clock import LockstepClock, MonotonicClock  # noqa: E402
 from .base import (LinkError, PoseHistory, VehicleState, arm_when_ready, state_at, telemetry_plausible,  # noqa: E402
@@ -53,7 +59,7 @@ class PymavlinkLink:
 
     def __init__(self, url: str, autopilot: str, source_system: int = 1, source_component: int = 191,
                  target_system: int = 1, telemetry_hz: float = 20.0,
-                 clock: MonotonicClock | LockstepClock | None = None) -> None:
+                 clock: MonotonicClock | LockstepClock | None = None, signing: SigningConfig | None = None) -> None:
         if autopilot not in ("px4", "ardupilot"):
             raise LinkError(f"autopilot must be px4 or ardupilot, got {autopilot!r}")
         parsed = parse_mavlink_url(url)  # either spelling; a bad URL fails here, before anything opens
@@ -69,6 +75,7 @@ class PymavlinkLink:
                                                    baud=parsed.baud or 57600)
         except Exception as exc:  # pymavlink raises many types for bad URLs / refused sockets
             raise LinkError(f"cannot open MAVLink connection {url!r}: {exc}") from None
+        self.signing = enable_signing(self.conn, signing, f"autopilot link {self.url}")  # before anything is sent
         self.state = VehicleState()
         self.history = PoseHistory()
         self._lock = threading.Lock()
@@ -427,6 +434,8 @@ class PymavlinkLink:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
+        if self.signing is not None:
+            self.signing.log_summary()
         try:
             self.conn.close()
         except OSError:
