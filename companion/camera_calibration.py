@@ -25,6 +25,8 @@ import cv2
 import numpy as np
 import yaml
 
+from tracker.errors import yaml_problem
+
 from .geometry import DISTORTION_LENGTHS, CameraError, CameraModel
 
 # the marker every cv2.FileStorage matrix carries: `!!opencv-matrix` in YAML, type_id="opencv-matrix" in XML/JSON
@@ -151,10 +153,7 @@ def _read_ros(path: Path, text: str) -> tuple[Any, Any, np.ndarray | None, np.nd
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        where = getattr(exc, "problem_mark", None)
-        at = f" at line {where.line + 1}" if where is not None else ""
-        problem = " ".join(str(getattr(exc, "problem", None) or exc).split())
-        raise CalibrationFileError(path, f"not valid YAML{at} ({problem})") from None
+        raise CalibrationFileError(path, f"not valid YAML ({yaml_problem(exc)})") from None
     if not isinstance(data, dict):
         raise CalibrationFileError(path, "not a calibration: expected a YAML mapping with image_width, "
                                          "image_height, camera_matrix and distortion_coefficients")

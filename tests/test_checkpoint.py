@@ -34,12 +34,13 @@ def test_missing_truncated_and_foreign_files(tmp_path):
     good = save_checkpoint(tmp_path / "m.pt", build_model("statrack_tiny"))
     truncated = tmp_path / "cut.pt"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
-    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+    with pytest.raises(CheckpointError, match="corrupt, truncated"):
         load_checkpoint(truncated)
     text = tmp_path / "notes.pt"
     text.write_text("hello")
-    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+    with pytest.raises(CheckpointError, match="corrupt, truncated") as caught:
         load_checkpoint(text)
+    assert "\n" not in str(caught.value), "one line, not torch's page of advice"
     foreign = tmp_path / "foreign.pt"
     torch.save({"model": {"w": torch.zeros(2)}}, foreign)
     with pytest.raises(CheckpointError, match="not a STATrack checkpoint"):
@@ -68,7 +69,10 @@ def test_config_and_weights_that_do_not_match(tmp_path):
     with pytest.raises(CheckpointError, match="non-finite"):
         load_checkpoint(poisoned)
     newer = _rewrite(good, tmp_path / "v9.pt", lambda p: p.update(version=9))
-    with pytest.raises(CheckpointError, match="version 9"):
+    with pytest.raises(CheckpointError, match="written by a newer statrack .*version 9.*upgrade"):
         load_checkpoint(newer)
+    older = _rewrite(good, tmp_path / "v0.pt", lambda p: p.update(version=0))
+    with pytest.raises(CheckpointError, match="version 0, this code reads"):
+        load_checkpoint(older)
     with pytest.raises(CheckpointError, match="expected 'statrack'"):
         load_checkpoint(good, expect="statrack")

@@ -102,8 +102,13 @@ def test_missing_and_broken_files(tmp_path):
         load_train_config(tmp_path / "nope.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("optim: [1, 2\n")
-    with pytest.raises(ConfigError, match="not valid YAML"):
+    with pytest.raises(ConfigError, match="not valid YAML: line 2, column 1") as caught:
         load_train_config(bad)
+    assert "\n" not in str(caught.value)
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ConfigError, match="not a text file"):
+        load_train_config(binary)
     assert LossConfig().statistics_network == "conv"
 
 

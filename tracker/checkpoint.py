@@ -65,11 +65,18 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises many types for truncated/corrupt/foreign files
-        raise CheckpointError(f"{path} is not a readable checkpoint (corrupt or truncated?): {exc}") from None
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        why = f"{type(exc).__name__}: {lines[-1]}" if lines else type(exc).__name__  # torch's last line says what
+        raise CheckpointError(f"{path} is not a readable checkpoint (corrupt, truncated, or not a STATrack "
+                              f"checkpoint; {why})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a STATrack checkpoint (no '{FORMAT}' format marker)")
-    if payload.get("version") != VERSION:
-        raise CheckpointError(f"{path} has checkpoint version {payload.get('version')}, this code reads {VERSION}")
+    version = payload.get("version")
+    if isinstance(version, int) and version > VERSION:
+        raise CheckpointError(f"{path} was written by a newer statrack (checkpoint version {version}; this one "
+                              f"reads version {VERSION}): upgrade statrack to use it")
+    if version != VERSION:
+        raise CheckpointError(f"{path} has checkpoint version {version}, this code reads {VERSION}")
     for key in ("config", "state_dict", "metadata"):
         if key not in payload:
             raise CheckpointError(f"{path} lacks the '{key}' entry")

@@ -15,7 +15,7 @@ from typing import Any, Mapping
 
 import yaml
 
-from .errors import StatrackError
+from .errors import StatrackError, yaml_problem
 
 STRIDE = 16  # final feature stride of E-SpikeFormer (downsample4 changes channels only, at stride 1)
 
@@ -135,7 +135,9 @@ def load_model_config(path: str | Path) -> ModelConfig:
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path} is not valid YAML: {exc}") from None
+        raise ConfigError(f"{path} is not valid YAML: {yaml_problem(exc)}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path} is not a text file (a YAML model config was expected)") from None
     if isinstance(data, Mapping) and set(data) == {"model"}:
         data = data["model"]
     if not isinstance(data, Mapping):

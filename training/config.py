@@ -19,6 +19,7 @@ from typing import Any, Literal, Mapping
 import yaml
 
 from tracker.config import ConfigError
+from tracker.errors import yaml_problem
 
 
 @dataclass(frozen=True)
@@ -248,7 +249,9 @@ def _read_yaml(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     try:
         loaded = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path} is not valid YAML: {exc}") from None
+        raise ConfigError(f"{path} is not valid YAML: {yaml_problem(exc)}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path} is not a text file (a YAML training config was expected)") from None
     if not isinstance(loaded, dict):
         raise ConfigError(f"{path}: the top level must be a mapping")
     base = loaded.pop("base", None)

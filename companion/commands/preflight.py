@@ -103,3 +103,22 @@ def check_tracker(tracker, image: np.ndarray, box: tuple[float, float, float, fl
     if result is not None and not all(math.isfinite(float(v)) for v in result.box):
         raise CommandError("the tracker's answer on the first frame is not finite")
     log.info("pre-flight: the tracker runs on the first frame (score %.2f)", result.score if result else 1.0)
+
+
+def check_writable(path: Path, what: str) -> None:
+    """Create `path`'s folder and prove that a file can be written there, before anything connects:
+    a flight whose report or recording cannot be written loses what it measured, and learning that
+    after the landing is too late."""
+    import tempfile
+
+    folder = path.parent
+    if folder.exists() and not folder.is_dir():
+        raise CommandError(f"the {what} cannot be written to {folder}: it is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".statrack-write-check-"):
+            pass
+    except OSError as exc:
+        raise CommandError(f"the {what} cannot be written to {folder}: {exc.strerror or exc}") from None
+    if path.is_dir():
+        raise CommandError(f"the {what} path {path} is a folder: give a file name")
