@@ -11,11 +11,13 @@ Measurements are gated by tracker score and by Mahalanobis distance to the predi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
+
+from .config_overrides import with_overrides
 
 
 @dataclass(frozen=True)
@@ -63,24 +65,7 @@ class FilterConfig:
     def with_overrides(self, items: list[str]) -> "FilterConfig":
         """This config with KEY=VALUE settings changed (the CLI's --filter), each value parsed as the
         field's type; an unknown key or a bad value is a ValueError that names it."""
-        kinds = {f.name: type(getattr(self, f.name)) for f in fields(self)}
-        changes: dict = {}
-        for item in items:
-            key, sep, value = item.partition("=")
-            key = key.strip()
-            if not sep or key not in kinds:
-                raise ValueError(f"filter setting {item!r}: expected KEY=VALUE with KEY one of {', '.join(kinds)}")
-            kind = kinds[key]
-            try:
-                if kind is bool:
-                    if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
-                        raise ValueError("expected true or false")
-                    changes[key] = value.lower() in ("true", "1", "yes")
-                else:
-                    changes[key] = kind(value)
-            except ValueError as exc:
-                raise ValueError(f"filter setting {key}={value!r}: {exc}") from None
-        return replace(self, **changes)
+        return with_overrides(self, items, "filter")
 
 
 def _gate(kf: KalmanFilter, z: np.ndarray) -> float:

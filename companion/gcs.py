@@ -35,6 +35,9 @@ class GroundStationInterface:
         self._lock = threading.Lock()
         self.requested_box: tuple[float, float, float, float] | None = None
         self.stop_requested = False
+        # False until the mission is ready to acquire: a rectangle drawn during the climb refers to a
+        # view that is gone by the time the vehicle hovers, so it is answered TEMPORARILY_REJECTED
+        self.accepting_targets = True
         self._last_status = -math.inf
         link.on_message = self.handle
 
@@ -50,6 +53,10 @@ class GroundStationInterface:
         elif (cmd == mav.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == mav.MAVLINK_MSG_ID_CAMERA_INFORMATION) \
                 or cmd == mav.MAV_CMD_REQUEST_CAMERA_INFORMATION:
             self._send_information()
+        elif cmd in (mav.MAV_CMD_CAMERA_TRACK_RECTANGLE, mav.MAV_CMD_CAMERA_TRACK_POINT) \
+                and not self.accepting_targets:
+            result = mav.MAV_RESULT_TEMPORARILY_REJECTED
+            log.info("ground station target refused: the vehicle is not yet ready to acquire")
         elif cmd == mav.MAV_CMD_CAMERA_TRACK_RECTANGLE:
             x0, y0, x1, y1 = (float(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4))
             if not all(map(math.isfinite, (x0, y0, x1, y1))) or not (0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1):

@@ -28,7 +28,7 @@ from .pipeline import (CMD_HOLD, CMD_LAND, CMD_RELEASE, CMD_RESUME, CMD_RETURN, 
 from .safety import HOLD, LAND, RETURN, SafetyConfig, SafetyEvent
 from .sources import Frame, FrameSource, source_ended
 from .topics import ACTIVATE, INIT, MEASUREMENT, TICK
-from .vehicle.base import LinkError, VehicleLink
+from .vehicle.base import LinkError, OperatorTakeover, VehicleLink, check_not_taken_over
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +105,9 @@ class Mission:
         self._seq = 0
         self._events_recorded = 0
         self._size_reported = False
+        self._took_off_at: float | None = None  # when the companion's takeoff reached its height
+        if gcs is not None:
+            gcs.accepting_targets = False  # no rectangle before the climb is over (see _run)
         self._last_image = None
         self._freeze_reported = False
         self._status: dict = {}  # the newest score, setpoint and safety action, for a status display
@@ -167,7 +170,10 @@ class Mission:
             if self.cfg.takeoff:
                 self.phase = "takeoff"
                 self.link.arm_and_takeoff(self.cfg.follow.height_m)
+                self._took_off_at = self.clock.now()
             self.phase = "acquire"
+            if self.gcs is not None:
+                self.gcs.accepting_targets = True  # from now on a rectangle refers to the image being flown
             first = self._acquire(timeout=15.0)
             self.phase = "follow"
             velocity = [float(v) for v in self.link.snapshot().velocity_ned]
@@ -177,6 +183,12 @@ class Mission:
             self.link.start_follow()
             self._fresh_measurement(timeout=1.0)
             self._follow(first)
+        except OperatorTakeover as exc:  # before the follow: theirs, and nothing more is sent or commanded
+            with self.lock:
+                self.governor.operator_took_over(self.clock.now(), f"in {self.phase}: {exc}")
+                self._record_new_events()
+            log.warning("%s during %s: control released for good", exc, self.phase)
+            self.end_state = "released to the operator"
         except (LinkError, LockstepError) as exc:
             self.event("link_error", str(exc))
             self.end_state = f"failed in {self.phase}: {exc}"
@@ -194,6 +206,8 @@ class Mission:
     def _acquire(self, timeout: float) -> Frame:
         end = self.clock.now() + timeout
         while self.clock.now() < end:
+            if self._took_off_at is not None:  # hovering where the takeoff left it: a pilot may take over
+                check_not_taken_over(self.link, self._took_off_at)
             frame = self.source.read()
             if frame is None:
                 if source_ended(self.source):
@@ -394,7 +408,8 @@ class Mission:
         state = self.link.snapshot()
         inputs = TickInputs(now, dt, tuple(float(v) for v in state.position_ned), float(state.yaw),
                             bool(self.link.follow_mode_active(state)),
-                            state.last_heard if state.last_heartbeat is not None else None, state.last_heartbeat)
+                            state.last_heard if state.last_heartbeat is not None else None, state.last_heartbeat,
+                            bool(self.link.companion_mode_active(state)), state.battery_pct)
         with self.lock:
             outcome = self.pipeline.tick(inputs)
             capture = self._last_measured_capture

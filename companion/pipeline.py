@@ -60,18 +60,23 @@ class TickInputs:
     follow_mode_active: bool
     last_heartbeat: float | None  # when the autopilot was last heard from (heartbeat or telemetry)
     mode_time: float | None = None  # when its flight mode was last reported (its heartbeat); None: not known
+    companion_mode_active: bool | None = None  # a mode the companion chose (follow, its hold); None: not known
+    battery_pct: float | None = None  # the remaining charge the autopilot reports; None: not reported
 
     def to_dict(self) -> dict:
         return {"now": self.now, "dt": self.dt, "position_ned": list(self.position_ned), "yaw": self.yaw,
                 "follow_mode_active": self.follow_mode_active, "last_heartbeat": self.last_heartbeat,
-                "mode_time": self.mode_time}
+                "mode_time": self.mode_time, "companion_mode_active": self.companion_mode_active,
+                "battery_pct": self.battery_pct}
 
     @classmethod
     def from_dict(cls, data: Mapping) -> "TickInputs":
         hb, mode = data["last_heartbeat"], data.get("mode_time")  # recordings before mode_time: not known
+        ours, battery = data.get("companion_mode_active"), data.get("battery_pct")  # older recordings: not known
         return cls(float(data["now"]), float(data["dt"]), tuple(float(v) for v in data["position_ned"]),
                    float(data["yaw"]), bool(data["follow_mode_active"]), None if hb is None else float(hb),
-                   None if mode is None else float(mode))
+                   None if mode is None else float(mode), None if ours is None else bool(ours),
+                   None if battery is None else float(battery))
 
 
 @dataclass(frozen=True)
@@ -175,18 +180,18 @@ class FollowPipeline:
                 setpoint = None
         out, action = self.governor.decide(SafetyInputs(x.now, setpoint, self.pipeline_time, self.target_time,
                                                         position, x.follow_mode_active, x.last_heartbeat,
-                                                        x.mode_time))
+                                                        x.mode_time, x.companion_mode_active, x.battery_pct))
         if setpoint is not None and out != setpoint:
             # The governor overrode the controller (zero, clamp, nothing sent): its rate limiter must
             # start from what the vehicle was told, or the first setpoint after a resume jumps.
             self.controller.activate([out.north, out.east, out.down] if out is not None else [0.0, 0.0, 0.0])
-        return TickOutcome(out, action, self._command(action), estimate)  # type: ignore[arg-type]
+        return TickOutcome(out, action, self._command(action, x.now), estimate)  # type: ignore[arg-type]
 
-    def _command(self, action: str) -> str | None:
+    def _command(self, action: str, now: float) -> str | None:
         if action == RELEASE:
             return CMD_RELEASE
         if action == HOLD and not self.governor.commanded_exit:
-            self.governor.commanded_exit = True
+            self.governor.held(now)
             return CMD_HOLD
         if action == RESUME:
             self.governor.commanded_exit = False

@@ -33,6 +33,8 @@ class SafetyConfig:
     hold_s: float = 12.0  # then Hold until here, then the final action
     lost_action: str = "return"  # return | land | hold
     link_timeout_s: float = 2.0
+    low_battery_pct: float = 20.0  # below this remaining charge the follow ends (0: never); PX4 warns at 15%
+    low_battery_action: str = "return"  # return | land
 
     def __post_init__(self) -> None:
         if not 0 < self.setpoint_ttl_s <= 1.0:
@@ -41,6 +43,10 @@ class SafetyConfig:
             raise ValueError("the lost ladder needs coast_s <= stop_s <= hold_s")
         if self.lost_action not in (RETURN, LAND, HOLD):
             raise ValueError(f"lost_action must be return, land or hold, got {self.lost_action!r}")
+        if self.low_battery_action not in (RETURN, LAND):
+            raise ValueError(f"low_battery_action must be return or land, got {self.low_battery_action!r}")
+        if not 0.0 <= self.low_battery_pct < 100.0:
+            raise ValueError(f"low_battery_pct must be in [0, 100), got {self.low_battery_pct}")
 
 
 @dataclass
@@ -63,6 +69,8 @@ class SafetyInputs:
     follow_mode_active: bool  # the autopilot is in OFFBOARD / GUIDED
     last_heartbeat: float | None  # when the autopilot was last heard from (heartbeat or telemetry)
     mode_time: float | None = None  # when the flight mode was last reported (None: take it as current)
+    companion_mode_active: bool | None = None  # a mode the companion chose (follow, its hold); None: not known
+    battery_pct: float | None = None  # the autopilot's remaining charge; None: not reported
 
 
 @dataclass
@@ -75,7 +83,19 @@ class SafetyGovernor:
     commanded_exit: bool = False  # the companion itself put the vehicle in Hold (lost ladder)
     _started_at: float | None = None  # a target never measured counts as lost from the first decision
     _lost_at: float | None = None  # when the link was found lost
+    _hold_at: float | None = None  # when the companion's own Hold was commanded (see held())
     _active_flags: set = field(default_factory=set)
+
+    def held(self, now: float) -> None:
+        """The companion has just commanded its own Hold: a heartbeat from before this moment may
+        still show the follow mode, and must not be read as someone else's mode change."""
+        self.commanded_exit, self._hold_at = True, now
+
+    def operator_took_over(self, now: float, detail: str) -> None:
+        """Someone else took the vehicle before the follow began (during the climb or the search for
+        the target): released for good, as a takeover during the follow is."""
+        self.released = True
+        self._event(now, "takeover", detail)
 
     def _event(self, now: float, kind: str, detail: str, once: bool = True) -> None:
         if once and kind in self._active_flags:
@@ -107,7 +127,20 @@ class SafetyGovernor:
         if self._started_at is None:
             self._started_at = x.now
         lost_for = x.now - (x.target_time if x.target_time is not None else self._started_at)
+        if cfg.low_battery_pct > 0 and x.battery_pct is not None and x.battery_pct < cfg.low_battery_pct \
+                and (x.follow_mode_active or self.commanded_exit):
+            # the battery decides before the target does: hand back to the autopilot's return or landing
+            self._event(x.now, "low_battery", f"battery {x.battery_pct:.0f}% below {cfg.low_battery_pct:.0f}%: "
+                                              f"{cfg.low_battery_action}")
+            self.escalated = cfg.low_battery_action
+            return None, cfg.low_battery_action
         if self.commanded_exit:  # in our own Hold: escalate, or resume when the target is back
+            if x.companion_mode_active is False and (x.mode_time is None or self._hold_at is None
+                                                     or x.mode_time > self._hold_at):
+                # someone else changed the mode while we held: theirs for good (a resume would take it back)
+                self.released = True
+                self._event(x.now, "takeover", "the autopilot left the companion's hold: control released for good")
+                return None, RELEASE
             if lost_for > cfg.hold_s:
                 self._event(x.now, "target_lost_final", f"target lost for {cfg.hold_s:.0f} s: {cfg.lost_action}")
                 self.escalated = cfg.lost_action

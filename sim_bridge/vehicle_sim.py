@@ -145,6 +145,7 @@ class VehicleSimulator:
         self.running = False
         self._last_heartbeat = -math.inf
         self._events_seen = 0
+        self.battery_pct = 100.0  # the embedded battery model: see _drain_battery
         self.senders: dict[int, Callable[[Link], None]] = {
             M.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status, M.MAVLINK_MSG_ID_SYSTEM_TIME: self._send_system_time,
             M.MAVLINK_MSG_ID_GPS_RAW_INT: self._send_gps, M.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude,
@@ -158,10 +159,13 @@ class VehicleSimulator:
         }
 
     def _default_params(self) -> dict[str, float]:
+        # the battery model's two parameters, on both personalities, as PX4 SITL names them:
+        # SIM_BAT_DRAIN s to drain 100% while armed, SIM_BAT_MIN_PCT the level it stops at
+        battery = {"SIM_BAT_DRAIN": 60.0, "SIM_BAT_MIN_PCT": 50.0}
         if self.cfg.autopilot == "px4":
-            return {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5.0, "MIS_TAKEOFF_ALT": 2.5, "MPC_XY_VEL_MAX": 12.0,
+            return battery | {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5.0, "MIS_TAKEOFF_ALT": 2.5, "MPC_XY_VEL_MAX": 12.0,
                     "RTL_RETURN_ALT": 30.0, "NAV_DLL_ACT": 0.0, "COM_RC_IN_MODE": 4.0, "COM_DISARM_PRFLT": 10.0}
-        return {"GUID_TIMEOUT": 3.0, "WPNAV_SPEED": 1000.0, "RTL_ALT": 1500.0, "LAND_SPEED": 50.0,
+        return battery | {"GUID_TIMEOUT": 3.0, "WPNAV_SPEED": 1000.0, "RTL_ALT": 1500.0, "LAND_SPEED": 50.0,
                 "DISARM_DELAY": 10.0, "FENCE_ENABLE": 0.0, "SYSID_THISMAV": float(self.cfg.sysid),
                 "PILOT_SPEED_UP": 250.0, "PILOT_SPEED_DN": 0.0, "THR_DZ": 100.0, "WPNAV_SPEED_DN": 150.0,
                 "RC_OVERRIDE_TIME": 3.0, "SYSID_MYGCS": 255.0}
@@ -291,6 +295,7 @@ class VehicleSimulator:
         if isinstance(ap, ArduCopter) and airborne and self.vehicle.state.position_ned[2] >= 0.0 and sink_rate > 0.1:
             ap.say(ap.SEVERITY_INFO, f"SIM Hit ground at {sink_rate:.2f} m/s")  # as ArduPilot SITL reports it
         ap.after_step(self.now)
+        self._drain_battery(dt)
         self.steps += 1
         self.now = self.steps * dt
         self._send_texts()
@@ -553,9 +558,19 @@ class VehicleSimulator:
         link.conn.mav.sys_status_send(present, present, health, 250, int(volts * 1000), 1000 if ap.armed else 50,
                                       int(remaining), 0, 0, 0, 0, 0, 0)
 
+    def _drain_battery(self, dt: float) -> None:
+        """PX4 SITL's battery simulator: while armed the charge falls by 100% per SIM_BAT_DRAIN
+        seconds, down to SIM_BAT_MIN_PCT, never below; raising SIM_BAT_MIN_PCT in flight raises the
+        charge with it (a battery estimate that recovers). Lowering both is how a low battery is
+        injected (`statrack faults`' low_battery row)."""
+        drain_s = max(self.params["SIM_BAT_DRAIN"], 1e-3)
+        floor = min(max(self.params["SIM_BAT_MIN_PCT"], 0.0), 100.0)
+        if self.autopilot.armed:
+            self.battery_pct -= 100.0 * dt / drain_s
+        self.battery_pct = min(max(self.battery_pct, floor), 100.0)
+
     def _battery(self) -> tuple[float, float]:
-        flying = self.now - self.autopilot.armed_at if self.autopilot.armed else 0.0
-        remaining = max(100.0 - flying / 18.0, 0.0)  # about 30 minutes of flight
+        remaining = self.battery_pct
         return remaining, 14.8 + 2.0 * remaining / 100.0
 
     def _send_system_time(self, link: Link) -> None:

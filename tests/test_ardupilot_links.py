@@ -119,3 +119,4 @@ def test_hold_keeps_the_altitude(flight):
     assert drift < 0.5, f"altitude moved {drift:.2f} m in {samples[-1][0] - t0:.1f} s of hold"
     assert abs(alt0 - ALTITUDE) < 0.5
     assert observer.latest("HEARTBEAT").custom_mode == BRAKE  # LOITER would follow the resting stick down
+    assert link.companion_mode_active(), f"the link's own hold ({link.snapshot().mode}) taken for a takeover"

@@ -119,6 +119,11 @@ def test_help_text(args):
     (["fly", "--sim", "--threads", "0"], "--threads must be at least 1"),
     (["fly", "--sim", "--filter", "box_gate=5"], "expected KEY=VALUE with KEY one of"),
     (["fly", "--sim", "--filter", "box_gate_mahalanobis=0"], "must be positive"),
+    (["fly", "--sim", "--safety", "low_battery=20"], "expected KEY=VALUE with KEY one of"),
+    (["fly", "--sim", "--safety", "low_battery_action=hover"], "low_battery_action must be return or land"),
+    (["fly", "--sim", "--safety", "max_speed=fast"], "safety setting max_speed='fast'"),
+    (["fly", "--sim", "--report", "/dev/null/runs/report.json"], "the report cannot be written to /dev/null/runs"),
+    (["fly", "--sim", "--record", "/dev/null/flight.mcap"], "the recording cannot be written to /dev/null: it is a file"),
 ])
 def test_user_errors_are_one_clear_line(args, message):
     proc = statrack(*args)

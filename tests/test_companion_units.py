@@ -8,7 +8,8 @@ import pytest
 from companion.control import FollowConfig, FollowController, VelocitySetpoint
 from companion.filter import BoxFilter, FilterConfig, GroundFilter
 from companion.geometry import CameraModel
-from companion.safety import CONTINUE, HOLD, RELEASE, RESUME, RETURN, SafetyConfig, SafetyGovernor, SafetyInputs
+from companion.safety import (CONTINUE, HOLD, LAND, RELEASE, RESUME, RETURN, SafetyConfig, SafetyGovernor,
+                             SafetyInputs)
 
 
 def test_ground_point_of_the_image_centre():
@@ -89,6 +90,32 @@ def test_lost_target_ladder_coast_stop_hold_return():
     gov2 = SafetyGovernor(SafetyConfig(coast_s=1, stop_s=3, hold_s=6))
     gov2.commanded_exit = True
     assert gov2.decide(_inputs(50.0, target_time=49.9, follow_mode_active=False))[1] == RESUME
+
+
+def test_a_pilot_who_takes_over_during_the_companions_hold_keeps_the_vehicle():
+    gov = SafetyGovernor(SafetyConfig(coast_s=1, stop_s=3, hold_s=12))
+    gov.decide(_inputs(10.0, target_time=10.0))
+    assert gov.decide(_inputs(13.5, target_time=10.0))[1] == HOLD
+    gov.held(13.5)
+    # a heartbeat from before the hold still shows the follow mode; one from after it shows Hold: ours
+    assert gov.decide(_inputs(13.6, target_time=10.0, companion_mode_active=True, mode_time=13.55)) == (None, HOLD)
+    # then the pilot's POSCTL: released, and the target's return does not take the vehicle back
+    assert gov.decide(_inputs(15.0, target_time=10.0, companion_mode_active=False, mode_time=14.9)) == (None, RELEASE)
+    assert gov.decide(_inputs(15.5, target_time=15.4, pipeline_time=15.4, companion_mode_active=True)) == \
+        (None, RELEASE)
+    assert [e.kind for e in gov.events][-1] == "takeover"
+
+
+def test_a_low_battery_ends_the_follow_with_the_configured_action():
+    gov = SafetyGovernor(SafetyConfig(low_battery_pct=25.0, low_battery_action="land"))
+    assert gov.decide(_inputs(1.0, battery_pct=30.0))[1] == CONTINUE
+    assert gov.decide(_inputs(1.1, battery_pct=None))[1] == CONTINUE  # not reported: nothing to go by
+    assert gov.decide(_inputs(1.2, battery_pct=24.0)) == (None, LAND)
+    assert gov.events[-1].kind == "low_battery" and gov.escalated == LAND
+    off = SafetyGovernor(SafetyConfig(low_battery_pct=0.0))
+    assert off.decide(_inputs(1.0, battery_pct=3.0))[1] == CONTINUE
+    with pytest.raises(ValueError, match="low_battery_action"):
+        SafetyConfig(low_battery_action="hold")
 
 
 def test_takeover_releases_for_good_and_link_loss_sends_nothing():

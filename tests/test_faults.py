@@ -35,7 +35,7 @@ def test_the_wire_checks_catch_unsafe_setpoints():
 
 
 def test_every_row_says_what_it_expects_and_has_a_check():
-    assert len({r.name for r in ROWS}) == len(ROWS) >= 13
+    assert len({r.name for r in ROWS}) == len(ROWS) >= 22
     for row in ROWS:
         assert row.expect and row.check is not None, row.name
 
@@ -43,13 +43,18 @@ def test_every_row_says_what_it_expects_and_has_a_check():
 @pytest.mark.slow
 def test_lockstep_rows_fly_and_pass_at_the_simulator(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "--log-level", "WARNING", "faults", "--only",
-                           "camera_stops", "--only", "takeover", "--only", "tracker_nan", "--out", str(tmp_path),
+                           "camera_stops", "--only", "takeover", "--only", "tracker_nan", "--only", "takeover_in_hold",
+                           "--only", "low_battery", "--only", "takeover_in_takeoff", "--out", str(tmp_path),
                            "--json"], capture_output=True, text=True, timeout=600)
     report = json.loads((tmp_path / "faults.json").read_text())
     assert proc.returncode == 0, (proc.stderr[-3000:], report)
     rows = {r["row"]: r for r in report["rows"]}
-    assert set(rows) == {"camera_stops", "takeover", "tracker_nan"}
-    assert all(r["passed"] and r["lockstep"] and r["setpoints_received"] > 50 for r in rows.values()), rows
+    assert set(rows) == {"camera_stops", "takeover", "tracker_nan", "takeover_in_hold", "low_battery",
+                         "takeover_in_takeoff"}
+    assert all(r["passed"] and r["lockstep"] for r in rows.values()), rows
+    assert all(r["setpoints_received"] > 50 for name, r in rows.items() if name != "takeover_in_takeoff"), rows
+    assert rows["takeover_in_takeoff"]["setpoints_received"] == 0  # the follow never began
+    assert rows["low_battery"]["end_state"] == "returning"
     assert 0 < rows["camera_stops"]["time_to_safe_s"] <= 0.6
     assert rows["takeover"]["end_state"] == "released to the operator"
     assert "| `takeover` |" in (tmp_path / "faults.md").read_text()

@@ -91,12 +91,14 @@ def read_setpoint_log(path: Path) -> list[dict]:
 
 
 def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None = None, fault_after: float = 6.0,
+                   fault_phase: str = "follow",
                    seconds: float = 15.0, autopilot: str = "px4", tracker: Any = None,
                    safety: SafetyConfig | None = None, end_action: str = "hold", world_kw: dict | None = None,
                    lockstep: bool = True, make_proxy: Callable[[int, int], Any] | None = None,
                    ground_station: bool = False, setup: Callable[[FaultContext], None] | None = None,
                    record: bool = False, images: bool | None = None) -> FlightResult:
-    """Fly one mission with `fault` injected `fault_after` s (mission clock) into the follow.
+    """Fly one mission with `fault` injected `fault_after` s (mission clock) into `fault_phase`
+    (a Mission phase: takeoff, acquire, follow).
 
     `make_proxy(listen_port, forward_port)` (PX4 only, UDP): a proxy between the simulator and the
     companion's link. `setup(ctx)` runs before the mission starts (e.g. to wrap the camera)."""
@@ -171,7 +173,8 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
             setup(ctx)
 
         def inject() -> None:
-            wait_on_clock(clock, lambda: mission.phase == "follow" or mission.stop.is_set(), 120.0, "the follow phase")
+            wait_on_clock(clock, lambda: mission.phase == fault_phase or mission.stop.is_set(), 120.0,
+                          f"the {fault_phase} phase", step_s=0.01)
             clock.sleep(fault_after)
             if mission.stop.is_set():
                 return

@@ -40,6 +40,8 @@ class Row:
     max_time_to_safe_s: float | None = None  # the first of safe_kinds must come this soon after the fault
     flight: dict = field(default_factory=dict)  # fly_with_fault keyword arguments
     fault_after: float = 5.0
+    fault_phase: str = "follow"  # the mission phase whose start `fault_after` counts from
+    no_setpoints: bool = False  # the row passes only if no setpoint at all reaches the vehicle
 
 
 # -- faults ------------------------------------------------------------------------------------
@@ -99,6 +101,63 @@ def _gcs_command(ctx, component: int, command: int, *params: float, timeout_s: f
 def _takeover(ctx) -> None:
     """A ground station switches the vehicle to POSCTL, as a pilot taking over would."""
     ctx.store["ack"] = _gcs_command(ctx, 1, 176, 1, PX4_POSCTL)  # MAV_CMD_DO_SET_MODE
+
+
+def _takeover_later(seconds: float) -> Callable:
+    """The target is lost (the tracker goes blind for 10 s), and `seconds` later, while the
+    companion holds, a pilot takes over: a target seen again must not take the vehicle back."""
+    def fault(ctx) -> None:
+        ctx.mission.tracker.fail()
+        ctx.clock.sleep(seconds)
+        ctx.store["takeover_at"] = ctx.mission.t()
+        _takeover(ctx)
+    return fault
+
+
+def _hidden_at_first(seconds: float) -> Callable:
+    """Setup: the camera sees nothing for the first `seconds` of the acquire phase (the target
+    not yet in view), so that the vehicle hovers, searching, long enough for a pilot to act."""
+    def setup(ctx) -> None:
+        read, first = ctx.source.read, {}
+
+        def hidden_read():
+            frame = read()
+            if frame is None or ctx.mission.phase != "acquire":
+                return frame
+            first.setdefault("t", ctx.clock.now())
+            return None if ctx.clock.now() - first["t"] < seconds else frame
+
+        ctx.source.read = hidden_read
+    return setup
+
+
+def _gcs_param_set(ctx, name: str, value: float, timeout_s: float = 3.0) -> float | None:
+    """PARAM_SET from the ground station, resent until the autopilot's PARAM_VALUE echoes it."""
+    from .fault_flight import wait_on_clock
+
+    def echoed():
+        while (msg := ctx.gcs.recv_msg()) is not None:
+            if msg.get_type() == "PARAM_VALUE" and msg.param_id == name:
+                return msg
+        return None
+
+    for _ in range(3):
+        ctx.gcs.mav.param_set_send(1, 1, name.encode(), value, 9)  # MAV_PARAM_TYPE_REAL32
+        try:
+            return float(wait_on_clock(ctx.clock, echoed, timeout_s / 3, f"the echo of {name}", step_s=0.02).param_value)
+        except TimeoutError:
+            continue
+    return None
+
+
+def _battery_runs_low(ctx) -> None:
+    """The battery drains to 5% within a second (the simulator's PX4 SITL battery parameters)."""
+    ctx.store["params"] = [_gcs_param_set(ctx, "SIM_BAT_MIN_PCT", 5.0), _gcs_param_set(ctx, "SIM_BAT_DRAIN", 1.0)]
+
+
+def _rectangle_during_takeoff(ctx) -> None:
+    """A sensible rectangle, but sent while the vehicle climbs."""
+    ctx.store["acks"] = [_gcs_command(ctx, 191, TRACK_RECTANGLE, 0.4, 0.4, 0.6, 0.6)]
 
 
 def _bad_rectangles(ctx) -> None:
@@ -243,6 +302,45 @@ def _cut_fails_safe(result, row) -> list[str]:
     return problems
 
 
+def _released_before_follow(result, row) -> list[str]:
+    problems = _expect("takeover", end=("released",))(result, row)
+    if "mode OFFBOARD" in result.sim_log:
+        problems.append("the companion switched the vehicle to OFFBOARD after the operator took over")
+    if result.setpoints:
+        problems.append(f"{len(result.setpoints)} setpoints reached the vehicle")
+    return problems
+
+
+def _hold_released(result, row) -> list[str]:
+    problems = _expect("target_lost_hold", "takeover", end=("released",))(result, row)
+    if "target_reacquired" in _kinds(result):
+        problems.append("the companion resumed the follow after the operator took over")
+    at = result.store.get("takeover_at")
+    late = [sp for sp in result.setpoints if at is not None and sp["t"] > at + 1.0]
+    if late:
+        problems.append(f"{len(late)} setpoints reached the vehicle more than 1 s after the takeover")
+    return problems
+
+
+def _battery_hands_back(result, row) -> list[str]:
+    problems = _expect("low_battery", end=("returning",))(result, row)
+    if result.store.get("params") != [5.0, 1.0]:
+        problems.append(f"the simulator's battery parameters were echoed {result.store.get('params')}")
+    if "mode AUTO.RTL" not in result.sim_log:
+        problems.append("the autopilot never entered its return mode")
+    return problems
+
+
+def _rectangle_deferred(result, row) -> list[str]:
+    problems = _following_on(0.95)(result, row)
+    if result.store.get("acks") != [1]:  # MAV_RESULT_TEMPORARILY_REJECTED
+        problems.append(f"the rectangle sent during the climb was answered {result.store.get('acks')}, expected "
+                        "TEMPORARILY_REJECTED (1)")
+    if "retarget" in _kinds(result):
+        problems.append("the rectangle sent during the climb re-targeted the tracker")
+    return problems
+
+
 def _bad_rectangles_refused(result, row) -> list[str]:
     problems = _following_on(0.95)(result, row)
     if "retarget" in _kinds(result):
@@ -291,6 +389,20 @@ ROWS: tuple[Row, ...] = (
         "after", _takeover, _expect("takeover", end=("released",)), ("takeover",), zero_window=(1.0, None),
         max_time_to_safe_s=1.5,
         flight=dict(seconds=10.0)),
+    Row("takeover_in_takeoff", "a pilot takes over during the climb: control released for good, the companion "
+        "never switches to OFFBOARD, no setpoint is ever sent", _takeover, _released_before_follow, ("takeover",),
+        max_time_to_safe_s=1.5, fault_after=1.0, fault_phase="takeoff", no_setpoints=True,
+        flight=dict(seconds=10.0)),
+    Row("takeover_in_acquire", "a pilot takes over while the vehicle hovers searching for the target: released "
+        "for good, never OFFBOARD, no setpoint", _takeover, _released_before_follow, ("takeover",),
+        max_time_to_safe_s=1.5, fault_after=0.5, fault_phase="acquire", no_setpoints=True,
+        flight=dict(seconds=10.0, setup=_hidden_at_first(4.0))),
+    Row("takeover_in_hold", "the target is lost, the companion holds, a pilot takes over, the target comes back: "
+        "released for good, no resume, nothing sent after", _takeover_later(6.0), _hold_released, ("takeover",),
+        max_time_to_safe_s=7.5, flight=dict(seconds=20.0, tracker=("blind", 10.0))),
+    Row("low_battery", "the battery falls below 20%: the follow ends, the autopilot returns (low_battery_action, "
+        "return or land)", _battery_runs_low, _battery_hands_back, ("low_battery",), zero_window=(2.5, None),
+        max_time_to_safe_s=2.5, flight=dict(seconds=12.0)),
     Row("geofence", "the target leads outside a 25 m fence: return", None, _expect("geofence", end=("returning",)),
         ("geofence",), flight=dict(seconds=40.0, safety=dict(geofence_radius_m=25.0),
                                    world_kw=dict(pattern="straight"))),
@@ -305,6 +417,10 @@ ROWS: tuple[Row, ...] = (
     Row("gcs_bad_rectangles", "a ground station sends rectangles outside the image, with NaN, inverted: refused, "
         "the follow goes on", _bad_rectangles, _bad_rectangles_refused, flight=dict(seconds=10.0,
                                                                                      ground_station=True)),
+    Row("gcs_rectangle_in_takeoff", "a ground station sends a rectangle during the climb: TEMPORARILY_REJECTED "
+        "(the view it was drawn on is gone by the hover), the follow starts on the configured target",
+        _rectangle_during_takeoff, _rectangle_deferred, fault_after=1.0, fault_phase="takeoff",
+        flight=dict(seconds=10.0, ground_station=True)),
 )
 
 
@@ -359,11 +475,12 @@ def run_row(row: Row, workdir: Path) -> dict:
     kw = _flight_kwargs(row)
     safety = kw.get("safety") or SafetyConfig()
     start = time.monotonic()
-    result = fly_with_fault(workdir / row.name, row.fault, fault_after=row.fault_after, **kw)
+    result = fly_with_fault(workdir / row.name, row.fault, fault_after=row.fault_after, fault_phase=row.fault_phase,
+                            **kw)
     problems = list(row.check(result, row)) if row.check else []
     wire, worst = wire_checks(result, row, safety)
     problems += wire
-    if not result.setpoints:
+    if not result.setpoints and not row.no_setpoints:
         problems.append("no setpoint reached the simulator at all")
     safe_at = None
     if result.fault_time is not None:

@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 from tracker.paths import DEFAULT_PATH, DEFAULT_POSTPROCESS, PATHS, POSTPROCESS
 
 from .common import CommandError, parse_box
-from .preflight import SIM_SOURCE, check_box, check_source_spec, check_tracker, is_sim_source, probe_frame
+from .preflight import (SIM_SOURCE, check_box, check_source_spec, check_tracker, check_writable, is_sim_source,
+                        probe_frame)
 from .signing import OPTION as SIGNING_OPTION, add_signing_argument, signing_from_args
 from .threads import add_threads_argument, apply_threads
 
@@ -89,6 +90,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
                    help="change one box/ground filter setting (companion.filter.FilterConfig, e.g. "
                         "box_gate_mahalanobis=5); repeatable; the run's settings are recorded")
+    p.add_argument("--safety", action="append", default=[], metavar="KEY=VALUE",
+                   help="change one safety governor setting (companion.safety.SafetyConfig: max_speed, "
+                        "geofence_radius_m, setpoint_ttl_s, lost_action, low_battery_pct, low_battery_action, "
+                        "...); repeatable; the run's settings are recorded")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
     p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
     p.add_argument("--scenario", choices=["random", "demo"], default="random",
@@ -313,6 +318,7 @@ def _sim_world(args: argparse.Namespace, boot_s: float, start_when_up: bool):
 
 
 def run(args: argparse.Namespace) -> int:
+    from companion.config_overrides import with_overrides
     from companion.control import FollowConfig
     from companion.filter import FilterConfig
     from companion.geometry import CameraModel
@@ -325,17 +331,22 @@ def run(args: argparse.Namespace) -> int:
     from companion.vehicle.pymavlink_link import PymavlinkLink
 
     from companion.recording import Recorder, RecordingConfig
+    from companion.safety import SafetyConfig
     from companion.tlog import MavlinkTap
 
     check_arguments(args)
     signing = signing_from_args(args)  # pre-flight: a bad key file is refused before anything loads or connects
     record_path = _recording_path(args)
+    check_writable(Path(args.report), "report")  # pre-flight: before anything loads or connects
+    if record_path is not None:
+        check_writable(record_path, "recording")
     if args.tlog and args.link != "pymavlink":
         raise CommandError("--tlog needs --link pymavlink (MAVSDK keeps its MAVLink traffic to itself)")
     record_cfg = RecordingConfig(image_format=args.record_format, jpeg_quality=args.record_quality,
                                  image_fps=args.record_fps)
     try:
         filter_cfg = FilterConfig(guide_tracker=not args.unguided).with_overrides(args.filter)
+        safety_cfg = with_overrides(SafetyConfig(), args.safety, "safety")
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     clock = make_clock(args)
@@ -355,7 +366,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = MissionConfig(seconds=args.seconds, takeoff=not args.no_takeoff, end_action=args.end,
                         initial_box=box,
                         follow=FollowConfig(standoff_m=args.distance, height_m=args.height),
-                        filter=filter_cfg,
+                        filter=filter_cfg, safety=safety_cfg,
                         ready_timeout_s=180.0)
     sim_proc = None
     source = link = recorder = tap = mission = observer = gcs_link = None

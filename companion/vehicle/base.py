@@ -25,6 +25,11 @@ class LinkError(StatrackError, RuntimeError):
     """The autopilot refused, did not answer, or the connection failed."""
 
 
+class OperatorTakeover(LinkError):
+    """Someone else (a pilot's switch, a ground station) put the vehicle in a mode the companion
+    did not choose before the follow began: control is theirs from then on."""
+
+
 @dataclass
 class VehicleState:
     position_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -43,6 +48,7 @@ class VehicleState:
     position_time: float | None = None
     attitude_time: float | None = None
     boot_time_s: float | None = None
+    battery_pct: float | None = None  # the autopilot's remaining charge, 0-100; None: not reported
 
     def copy(self) -> "VehicleState":
         return copy.deepcopy(self)
@@ -117,13 +123,35 @@ def state_at(state: VehicleState, history: PoseHistory, t: float) -> VehicleStat
     return state
 
 
-def wait_for_altitude(link: "VehicleLink", altitude_m: float, timeout: float) -> None:
+def battery_percent(value: float | None) -> float | None:
+    """A reported remaining charge as 0-100, or None where the autopilot does not know it (MAVLink
+    sends -1, MAVSDK NaN) or the number is not a charge at all."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) and 0.0 <= value <= 100.0 else None
+
+
+def check_not_taken_over(link: "VehicleLink", since: float, state: VehicleState | None = None) -> None:
+    """Raise OperatorTakeover if a heartbeat newer than `since` (the moment the companion's own
+    mode change was accepted) shows a mode the companion did not choose."""
+    st = state or link.snapshot()
+    if st.last_heartbeat is not None and st.last_heartbeat > since and not link.companion_mode_active(st):
+        raise OperatorTakeover(f"the operator took over: the autopilot is in {st.mode}")
+
+
+def wait_for_altitude(link: "VehicleLink", altitude_m: float, timeout: float, since: float | None = None) -> None:
     """Block until the vehicle is within 0.5 m of `altitude_m` above home, or raise LinkError.
-    Waits on the link's clock (simulated time in lockstep)."""
+    Waits on the link's clock (simulated time in lockstep). With `since` (when the takeoff was
+    accepted), a mode the companion did not choose, shown after it, raises OperatorTakeover: a
+    pilot who takes over during the climb keeps the vehicle."""
     clock = link.clock
     end = clock.now() + timeout
     while clock.now() < end:
-        if -link.snapshot().position_ned[2] >= altitude_m - 0.5:
+        st = link.snapshot()
+        if since is not None:
+            check_not_taken_over(link, since, st)
+        if -st.position_ned[2] >= altitude_m - 0.5:
             return
         clock.sleep(0.1)
     raise LinkError(f"did not reach {altitude_m:.1f} m within {timeout:.0f} s")
@@ -172,6 +200,8 @@ class VehicleLink(Protocol):
     def start_follow(self) -> None: ...
 
     def follow_mode_active(self, state: VehicleState | None = None) -> bool: ...
+
+    def companion_mode_active(self, state: VehicleState | None = None) -> bool: ...
 
     def send_velocity(self, north: float, east: float, down: float, yaw_rate: float) -> None: ...
 

@@ -29,10 +29,13 @@ import time
 import numpy as np
 
 from ..clock import LockstepClock, MonotonicClock
-from .base import LinkError, PoseHistory, VehicleState, arm_when_ready, state_at, wait_for_altitude
+from .base import (LinkError, PoseHistory, VehicleState, arm_when_ready, battery_percent, state_at,
+                   wait_for_altitude)
 from .urls import parse_mavlink_url
 
 log = logging.getLogger(__name__)
+
+MODE_LAG_S = 1.5  # how old MAVSDK's flight mode may be: one 1 Hz heartbeat period, and a margin
 
 AP_GUIDED = 4  # ArduCopter mode number
 MAV_RESULT_ACCEPTED = 0
@@ -168,6 +171,7 @@ class MavsdkLink:
                 armed = self.telemetry.armed()
                 health = self.telemetry.health()
                 in_air = self.telemetry.in_air()
+                battery = self._battery_percent()
             except Exception as exc:  # a broken link must not kill the poller
                 log.debug("MAVSDK telemetry poll failed: %s", exc)
                 time.sleep(self.poll_period)
@@ -190,8 +194,17 @@ class MavsdkLink:
                 st.armed = bool(armed)
                 st.landed = not bool(in_air)
                 st.prearm_ok = bool(health.is_armable and health.is_local_position_ok)
+                st.battery_pct = battery
                 self.history.add(now, st.roll, st.pitch, st.yaw, st.position_ned)
             time.sleep(self.poll_period)
+
+    def _battery_percent(self) -> float | None:
+        """MAVSDK's remaining charge (0-100 in MAVSDK 2 and later), None where there is none."""
+        try:
+            return battery_percent(self.telemetry.battery().remaining_percent)
+        except Exception as exc:  # no battery telemetry: the low-battery rule then has nothing to go by
+            log.debug("MAVSDK battery poll failed: %s", exc)
+            return None
 
     def snapshot(self) -> VehicleState:
         with self._lock:
@@ -268,7 +281,9 @@ class MavsdkLink:
         self._last_refusal = None
         arm_when_ready(self, self._try_arm, lambda: self._last_refusal, arm_timeout)
         self._retry("takeoff", self.action.takeoff, 10.0)  # armed on the ground: auto-disarm after 10 s
-        wait_for_altitude(self, altitude_m, timeout)
+        # MAVSDK's flight mode is its last heartbeat's, and when that arrived is not told: the mode
+        # from before the takeoff (ArduPilot's STABILIZE) may show for up to a heartbeat period more
+        wait_for_altitude(self, altitude_m, timeout, since=self.clock.now() + MODE_LAG_S)
 
     def start_follow(self) -> None:
         self.send_velocity(0.0, 0.0, 0.0, 0.0)  # MAVSDK needs a setpoint before start()
@@ -288,6 +303,15 @@ class MavsdkLink:
 
         st = state or self.snapshot()
         return st.custom_mode == int(FlightMode.OFFBOARD)  # MAVSDK reports ArduPilot GUIDED as OFFBOARD too
+
+    def companion_mode_active(self, state: VehicleState | None = None) -> bool:
+        """A mode the companion itself puts the vehicle in (takeoff, hold, offboard; ArduPilot's
+        GUIDED shows as OFFBOARD): any other is the operator's or a failsafe's."""
+        from mavsdk.plugins.telemetry import FlightMode
+
+        st = state or self.snapshot()
+        ours = {FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.OFFBOARD}
+        return st.custom_mode in {int(m) for m in ours}
 
     def send_velocity(self, north: float, east: float, down: float, yaw_rate: float) -> None:
         from mavsdk.plugins.offboard import VelocityBodyYawspeed

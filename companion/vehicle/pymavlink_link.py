@@ -38,8 +38,8 @@ from pymavlink import mavutil  # noqa: E402
 from mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from ..clock import LockstepClock, MonotonicClock  # noqa: E402
-from .base import (LinkError, PoseHistory, VehicleState, arm_when_ready, state_at, telemetry_plausible,  # noqa: E402
-                   wait_for_altitude)
+from .base import (LinkError, PoseHistory, VehicleState, arm_when_ready, battery_percent, state_at,  # noqa: E402
+                   telemetry_plausible, wait_for_altitude)
 from .urls import parse_mavlink_url  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -50,7 +50,7 @@ mav = mavutil.mavlink
 
 VELOCITY_YAW_RATE_MASK = 1479  # use vx, vy, vz and yaw_rate; ignore position, acceleration, yaw
 PX4_OFFBOARD, PX4_AUTO = 6, 4
-PX4_LOITER, PX4_RTL, PX4_LAND = 3, 5, 6
+PX4_TAKEOFF, PX4_LOITER, PX4_RTL, PX4_LAND = 2, 3, 5, 6  # AUTO sub-modes
 AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND, AP_BRAKE = 4, 5, 6, 9, 17
 
 
@@ -205,6 +205,7 @@ class PymavlinkLink:
                 st.home_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
             elif kind == "SYS_STATUS":
                 st.prearm_ok = bool(msg.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
+                st.battery_pct = battery_percent(msg.battery_remaining)
             elif kind == "EXTENDED_SYS_STATE":
                 st.landed = msg.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
 
@@ -366,7 +367,7 @@ class PymavlinkLink:
             result = self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m)
         if result != mav.MAV_RESULT_ACCEPTED:
             raise LinkError(f"takeoff refused (MAV_RESULT {result})")
-        wait_for_altitude(self, altitude_m, timeout)
+        wait_for_altitude(self, altitude_m, timeout, since=self.clock.now())
 
     def start_follow(self) -> None:
         """PX4: stream setpoints, then OFFBOARD. ArduPilot: GUIDED (setpoints only once airborne)."""
@@ -401,6 +402,16 @@ class PymavlinkLink:
         if self.autopilot == "px4":
             return (st.custom_mode >> 16) & 0xFF == PX4_OFFBOARD
         return st.custom_mode == AP_GUIDED
+
+    def companion_mode_active(self, state: VehicleState | None = None) -> bool:
+        """A mode the companion itself puts the vehicle in: PX4 takeoff, Hold (where PX4 goes after
+        the takeoff, and the companion's hold), OFFBOARD; ArduPilot GUIDED, BRAKE (its hold). Any
+        other mode is the operator's (or an autopilot failsafe's, RTL or LAND)."""
+        st = state or self.snapshot()
+        if self.autopilot == "px4":
+            main, sub = (st.custom_mode >> 16) & 0xFF, (st.custom_mode >> 24) & 0xFF
+            return main == PX4_OFFBOARD or (main == PX4_AUTO and sub in (PX4_TAKEOFF, PX4_LOITER))
+        return st.custom_mode in (AP_GUIDED, AP_BRAKE)
 
     def send_velocity(self, north: float, east: float, down: float, yaw_rate: float) -> None:
         values = (north, east, down, yaw_rate)
