@@ -32,7 +32,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from mavlink_signing import SigningConfig, enable_signing  # noqa: E402
+from companion.mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from .camera import Camera, CameraConfig, Pose, RenderedFrame  # noqa: E402
 from .world import World, WorldConfig  # noqa: E402

@@ -39,7 +39,7 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
-from mavlink_signing import SigningConfig, enable_signing  # noqa: E402
+from companion.mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from .autopilot import ArduCopter, Behaviour, decode_setpoint, make_personality  # noqa: E402
 from .physics import Multicopter, VehicleLimits  # noqa: E402

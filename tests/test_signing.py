@@ -1,4 +1,4 @@
-"""MAVLink 2 signing (`--signing-key`, `mavlink_signing`): key files, the embedded simulator's
+"""MAVLink 2 signing (`--signing-key`, `companion.mavlink_signing`): key files, the embedded simulator's
 signed links, the companion's ground-station path on its pymavlink link, a signed lockstep
 flight, and the command line's refusals.
 
@@ -27,9 +27,9 @@ from pymavlink import mavutil  # noqa: E402
 from companion.commands.sim import free_port  # noqa: E402
 from companion.gcs import GroundStationInterface  # noqa: E402
 from companion.vehicle.pymavlink_link import PymavlinkLink  # noqa: E402
-from mavlink_signing import (SigningConfig, SigningKeyError, enable_signing, key_from_text, load_key,  # noqa: E402
+from companion.mavlink_signing import (SigningConfig, SigningKeyError, enable_signing, key_from_text, load_key,  # noqa: E402
                              packet_timestamp, passphrase_key, signing_timestamp)
-from mavlink_signing.guard import TICKS_PER_S  # noqa: E402
+from companion.mavlink_signing.guard import TICKS_PER_S  # noqa: E402
 from tests.sim_helpers import Client, simulator  # noqa: E402
 
 M = mavutil.mavlink

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-from mavlink_signing import SigningConfig, SigningKeyError, load_key
+from ..mavlink_signing import SigningConfig, SigningKeyError, load_key
 
 from .common import CommandError
 

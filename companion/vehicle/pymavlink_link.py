@@ -14,7 +14,7 @@ the companion sent before it (so a setpoint always lands in the step it was sent
 clock waits until the receiver has handled everything up to the simulator's end-of-step marker;
 messages are stamped with their own time_boot_ms, or else with the step's end.
 
-With `signing` (MAVLink 2 signing, `mavlink_signing`) every packet sent is signed and a packet
+With `signing` (MAVLink 2 signing, `companion.mavlink_signing`) every packet sent is signed and a packet
 without a valid, newer signature is dropped before it is handled: telemetry, ACKs and the ground
 station's camera-tracking commands, which arrive on this link too, alike.
 """
@@ -35,7 +35,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from mavlink_signing import SigningConfig, enable_signing  # noqa: E402
+from ..mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from ..clock import LockstepClock, MonotonicClock  # noqa: E402
 from .base import (LinkError, PoseHistory, VehicleState, arm_when_ready, battery_percent, state_at,  # noqa: E402

@@ -1,8 +1,8 @@
 """MAVLink 2 message signing for the companion's and the embedded simulator's pymavlink links.
 
-A package of its own (the standard library only; it works on the pymavlink connections it is
-given) because both `companion/` and `sim_bridge/` sign their links and neither may import the
-other: `keys` reads a key file (64 hex digits, or a passphrase hashed as MAVProxy's
+The standard library only (it works on the pymavlink connections it is given), so that the
+embedded simulator's links can sign as the companion's do: it is the one part of `companion/`
+that `sim_bridge/` imports. `keys` reads a key file (64 hex digits, or a passphrase hashed as MAVProxy's
 `signing setup` does), `guard` turns pymavlink's signing on for a connection and adds the replay
 and thread-safety rules that pymavlink leaves out.
 """
