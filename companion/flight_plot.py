@@ -8,11 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording_reader import Recording
-from .replay import ReplayResult, distance_errors
+from .replay import AnyRecording, ReplayResult, distance_errors
 
 
-def write_flight_plot(recording: Recording, result: ReplayResult, path: str | Path,
+def write_flight_plot(recording: AnyRecording, result: ReplayResult, path: str | Path,
                       tlog: dict[str, np.ndarray] | None = None) -> dict:
     import matplotlib
 
@@ -33,9 +32,8 @@ def write_flight_plot(recording: Recording, result: ReplayResult, path: str | Pa
         est = np.array([t.target_estimate[:2] for t in result.ticks if t.target_estimate is not None])
         if len(est):
             ax.plot(est[:, 1], est[:, 0], color="tab:orange", lw=0.8, label="target (filter)")
-    truth = [t for t in sorted(recording.truth.values(), key=lambda t: t["capture_time"]) if t.get("target_ned")]
-    if truth:
-        tgt = np.array([t["target_ned"] for t in truth], dtype=float)
+    tgt = recording.truth_path()  # one more pass over a recording read lazily
+    if len(tgt):
         ax.plot(tgt[:, 1], tgt[:, 0], color="tab:blue", label="target (truth)")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")

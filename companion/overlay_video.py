@@ -2,7 +2,8 @@
 where the tracker kept its box without finding the target), the filter's box (yellow), the true
 box when the simulator recorded one (blue), and the state and setpoint in text. Written as H.264
 MP4 (companion.video_file), so a browser plays it. `statrack demo` draws its clip with the same
-helpers and writer."""
+helpers and writer. The frames are read in one pass as they are drawn, so a recording read
+lazily (`companion.recording_stream`) never holds more than the frame being drawn."""
 
 from __future__ import annotations
 
@@ -15,8 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .recording import RecordingError
-from .recording_reader import Recording
-from .replay import FrameRow, ReplayResult
+from .replay import AnyRecording, FrameRow, ReplayResult
 from .video_file import write_mp4
 
 
@@ -41,30 +41,32 @@ def draw_text(image: np.ndarray, lines: list[str], colours: list | None = None) 
         cv2.putText(image, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
 
 
-def write_overlay_video(recording: Recording, result: ReplayResult, path: str | Path, fps: float | None = None,
+def write_overlay_video(recording: AnyRecording, result: ReplayResult, path: str | Path, fps: float | None = None,
                         progress: bool = True) -> dict:
     """Returns {"path", "frames", "fps"}; raises RecordingError when nothing can be drawn, and
-    video_file.VideoError when nothing can be written."""
-    rows = [r for r in result.frames if r.frame_index in recording.images]
+    video_file.VideoError when nothing can be written. `result` must hold its rows (a replay with
+    keep_rows)."""
+    rows = [r for r in result.frames if r.has_image]
     if not rows:
         raise RecordingError(f"{recording.path} stores no camera frames: no overlay video can be made")
     if fps is None:
         span = rows[-1].t - rows[0].t
         fps = float(np.clip((len(rows) - 1) / span, 1.0, 60.0)) if span > 0 else 10.0
     t0 = rows[0].t
+    images = recording.images_for([r.frame_index for r in rows])
     rows = tqdm(rows, desc="video", unit="frame", disable=not progress, dynamic_ncols=True)
-    written = write_mp4(path, _overlay_frames(recording, result, rows, t0), fps)
+    written = write_mp4(path, _overlay_frames(images, result, rows, t0), fps)
     return {"path": str(path), "frames": written, "fps": fps}
 
 
-def _overlay_frames(recording: Recording, result: ReplayResult, rows: Iterable[FrameRow],
+def _overlay_frames(images: Iterator[np.ndarray | None], result: ReplayResult, rows: Iterable[FrameRow],
                     t0: float) -> Iterator[np.ndarray]:
     """The replayed frames with their boxes and text (times from t0), as BGR images of the first
-    frame's size (a stored frame of another size, or one that cannot be decoded, is left out)."""
+    frame's size (a stored frame of another size, or one that cannot be decoded, is left out).
+    `images` gives each row's stored frame (RGB, None if not stored), in the rows' order."""
     size = None
     tick_times = [t.t for t in result.ticks]
-    for row in rows:
-        rgb = recording.image(row.frame_index)
+    for row, rgb in zip(rows, images):
         if rgb is None or (size is not None and rgb.shape[:2] != size):
             continue
         size = rgb.shape[:2]

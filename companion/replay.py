@@ -10,13 +10,20 @@ Three ways to get each frame's box:
 
 The vehicle side is open loop: vehicle states and tick times are the recorded ones, so a
 replay answers "what would this tracker have commanded here", not "where would it have flown".
+
+The recording may be read whole (`recording_reader.Recording`) or lazily
+(`recording_stream.RecordingStream`, what `statrack replay` uses): the replay reads it one event
+at a time either way, and keeps the per-frame and per-tick rows only when asked (`keep_rows`,
+for the overlay video and the flight plot), so a replay without them holds no more for an
+hour's flight than for a minute's.
 """
 
 from __future__ import annotations
 
 import logging
+from array import array
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Union
 
 import numpy as np
 from tqdm import tqdm
@@ -30,6 +37,7 @@ from .geometry import CameraModel
 from .pipeline import FollowPipeline, Pose, TickInputs, setpoint_to_list
 from .recording import RecordingError
 from .recording_reader import Recording
+from .recording_stream import RecordingStream, decode_image
 from .safety import SafetyConfig
 from .truth_score import TruthScore, truth_from_record
 from .truth_tracker import TruthTracker
@@ -37,6 +45,8 @@ from .truth_tracker import TruthTracker
 log = logging.getLogger(__name__)
 
 RECORDED, TRUTH = "recorded", "truth"
+
+AnyRecording = Union[Recording, RecordingStream]
 
 
 @dataclass
@@ -51,6 +61,7 @@ class FrameRow:
     truth_box: tuple | None
     recorded_box: tuple | None
     found: bool = True  # False: the tracker kept its box without seeing the target
+    has_image: bool = True  # the recording stores this frame's image (the overlay video draws it)
 
 
 @dataclass
@@ -66,7 +77,7 @@ class TickRow:
 @dataclass
 class ReplayResult:
     report: dict
-    frames: list[FrameRow] = field(default_factory=list)
+    frames: list[FrameRow] = field(default_factory=list)  # empty unless the replay kept its rows
     ticks: list[TickRow] = field(default_factory=list)
     score: TruthScore | None = None  # the replayed boxes and ticks against the recorded truth
 
@@ -84,34 +95,40 @@ def build_pipeline(config: dict) -> FollowPipeline:
         raise RecordingError(f"the recording's run config cannot rebuild the pipeline: {exc}") from None
 
 
-def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True) -> ReplayResult:
-    """Run the recording's pipeline events again. `tracker`: RECORDED, TRUTH or a Tracker object."""
-    if not recording.events:
-        raise RecordingError(f"{recording.path} holds no pipeline events to replay (did the run reach acquisition?)")
+def replay(recording: AnyRecording, tracker: Any = RECORDED, progress: bool = True,
+           keep_rows: bool = True) -> ReplayResult:
+    """Run the recording's pipeline events again. `tracker`: RECORDED, TRUTH or a Tracker object.
+    `keep_rows`: keep a FrameRow per frame and a TickRow per tick (what the overlay video and the
+    flight plot draw; a long flight's rows take memory, the report needs none of them)."""
+    if isinstance(recording, Recording) and not recording.events:  # a stream can tell only at its end
+        raise _no_events(recording)
     mode = tracker if isinstance(tracker, str) else "rerun"
     if mode not in (RECORDED, TRUTH, "rerun"):
         raise RecordingError(f"unknown replay tracker {tracker!r}")
-    if mode == "rerun" and not recording.images:
-        raise RecordingError(f"{recording.path} stores no camera frames (recorded with images off): "
-                             "only --tracker recorded or truth can replay it")
+    if mode == "rerun" and not recording.stores_images:
+        raise _no_images(recording)
     pipeline = build_pipeline(recording.config)
     result = ReplayResult({})
-    diffs: list[float] = []
-    mismatches = commands_differ = missing = 0
-    recorded_ious: list[float] = []
+    diffs = array("d")
+    mismatches = commands_differ = missing = frames = ticks = events = 0
+    recorded_ious = array("d")
     tracker_ready = False
     truth_tracker = TruthTracker()
     follow = recording.config.get("mission", {}).get("follow", {})
     # the flight's own scoring, fed the recorded truth in the recorded order
     result.score = scoring = TruthScore(follow.get("standoff_m", 0.0), follow.get("height_m", 0.0))
     guidable = isinstance(tracker, SearchGuidedTracker)  # as the mission decides it
-    for ev in tqdm(recording.events, desc="replay", unit="event", disable=not progress, dynamic_ncols=True):
+    total = len(recording.events) if isinstance(recording, Recording) else None
+    for step in tqdm(recording.steps(), total=total, desc="replay", unit="event", disable=not progress,
+                     dynamic_ncols=True):
+        ev = step.event
         topic = ev["topic"]
+        events += 1
         if topic == topics.INIT:
             if ev.get("retarget"):
                 pipeline.retarget()
             if mode == "rerun":
-                image = recording.image(int(ev["frame_index"]))
+                image = decode_image(step.image, recording.path, int(ev["frame_index"]))
                 if image is None:
                     raise RecordingError(f"{recording.path}: the frame the tracker was initialised on "
                                          f"({ev['frame_index']}) is not stored; cannot rerun a tracker")
@@ -121,7 +138,7 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
             pipeline.activate(ev["velocity_ned"])
         elif topic == topics.MEASUREMENT:
             index = int(ev["frame_index"])
-            truth = truth_from_record(recording.truth.get(index))
+            truth = truth_from_record(step.truth)
             truth_box = truth.box if truth is not None else None
             recorded_box = tuple(ev["box"]) if ev["box"] is not None else None
             # recordings from before `found` existed fused every valid box as a sighting
@@ -131,7 +148,7 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
                     out = truth_tracker.from_truth(truth)
                     raw, score, valid, found = out.box, out.score, out.valid, out.found
                 elif mode == "rerun":
-                    image = recording.image(index)
+                    image = decode_image(step.image, recording.path, index)
                     if image is None or not tracker_ready:
                         missing += 1
                         raw, score, valid, found = None, 0.0, False, False
@@ -147,10 +164,12 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
             scoring.frame(truth, raw, initial=bool(ev["initial"]))
             box = raw if valid else None
             pipeline.measure(float(ev["capture_time"]), box, score, Pose.from_dict(ev["pose"]), found=found)
-            bf = pipeline.box_filter
-            result.frames.append(FrameRow(index, float(ev["capture_time"]), box, score,
-                                          bf.box_at(float(ev["capture_time"])) if bf.last_update is not None else None,
-                                          truth_box, recorded_box, found))
+            frames += 1
+            if keep_rows:
+                bf = pipeline.box_filter
+                result.frames.append(FrameRow(index, float(ev["capture_time"]), box, score,
+                                              bf.box_at(float(ev["capture_time"])) if bf.last_update is not None
+                                              else None, truth_box, recorded_box, found, step.image is not None))
         elif topic == topics.TICK:
             inputs = TickInputs.from_dict(ev)
             out = pipeline.tick(inputs)
@@ -162,16 +181,30 @@ def replay(recording: Recording, tracker: Any = RECORDED, progress: bool = True)
             if out.command != ev["command"]:
                 commands_differ += 1
             scoring.tick(inputs.now, inputs.position_ned)
-            result.ticks.append(TickRow(inputs.now, inputs.position_ned, mine, theirs, out.target_estimate, out.action))
+            ticks += 1
+            if keep_rows:
+                result.ticks.append(TickRow(inputs.now, inputs.position_ned, mine, theirs, out.target_estimate,
+                                            out.action))
+    if not events:
+        raise _no_events(recording)
     if missing:
         log.warning("%d frames had no stored image: the rerun tracker skipped them", missing)
-    result.report = _report(recording, mode, tracker, result, diffs, mismatches, commands_differ, missing,
-                            recorded_ious)
+    result.report = _report(recording, mode, tracker, result, frames, ticks, diffs, mismatches, commands_differ,
+                            missing, recorded_ious)
     return result
 
 
-def _report(recording: Recording, mode: str, tracker: Any, result: ReplayResult, diffs: list[float],
-            mismatches: int, commands_differ: int, missing: int, recorded_ious: list[float]) -> dict:
+def _no_events(recording: AnyRecording) -> RecordingError:
+    return RecordingError(f"{recording.path} holds no pipeline events to replay (did the run reach acquisition?)")
+
+
+def _no_images(recording: AnyRecording) -> RecordingError:
+    return RecordingError(f"{recording.path} stores no camera frames (recorded with images off): "
+                          "only --tracker recorded or truth can replay it")
+
+
+def _report(recording: AnyRecording, mode: str, tracker: Any, result: ReplayResult, frames: int, ticks: int,
+            diffs: array, mismatches: int, commands_differ: int, missing: int, recorded_ious: array) -> dict:
     return {
         "recording": str(recording.path),
         "complete": recording.complete,
@@ -179,8 +212,8 @@ def _report(recording: Recording, mode: str, tracker: Any, result: ReplayResult,
         "mode": mode,
         "tracker": getattr(tracker, "name", mode) if mode == "rerun" else mode,
         "recorded_tracker": recording.config.get("tracker", {}).get("name"),
-        "frames": len(result.frames),
-        "ticks": len(result.ticks),
+        "frames": frames,
+        "ticks": ticks,
         "frames_without_image": missing,
         "setpoints_compared": len(diffs),
         "setpoint_max_abs_diff": float(max(diffs)) if diffs else 0.0,
@@ -194,7 +227,7 @@ def _report(recording: Recording, mode: str, tracker: Any, result: ReplayResult,
     }
 
 
-def distance_errors(recording: Recording, result: ReplayResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def distance_errors(recording: AnyRecording, result: ReplayResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t, horizontal distance - standoff, height error) per tick with truth, as the flight scored them."""
     score = result.score
     if score is None:

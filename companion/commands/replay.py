@@ -77,18 +77,20 @@ def _tracker(args: argparse.Namespace, recording, threads: int):
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.recording_reader import read_recording
+    from companion.recording_stream import open_recording
     from companion.replay import replay
 
     if args.tlog and not args.plot:
         raise CommandError("--tlog goes into the flight plot: give --plot too")
     threads = requested_threads(args)  # checked first; torch gets it only if a tracker is rerun
-    recording = read_recording(args.recording)
-    if recording.truncated:
-        print(f"note: {args.recording} is incomplete; replaying up to its last complete chunk "
-              f"({recording.truncated})")
+    # read lazily, a chunk at a time: an hour's recording is gigabytes of frames; the video and
+    # the plot read it once more each, and only they need the rows of every frame and tick
+    recording = open_recording(args.recording)
     tracker = _tracker(args, recording, threads)
-    result = replay(recording, tracker, progress=not args.no_progress)
+    result = replay(recording, tracker, progress=not args.no_progress, keep_rows=bool(args.video or args.plot))
+    if recording.truncated:
+        print(f"note: {args.recording} is incomplete; replayed up to its last complete chunk "
+              f"({recording.truncated})")
     report = result.report
     report["torch_threads"] = threads if report["mode"] == "rerun" else None  # no network runs otherwise
     outputs = write_outputs(recording, result, args.video, args.plot, args.tlog, progress=not args.no_progress)
