@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from array import array
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol, Sequence
 
@@ -117,8 +118,9 @@ class Mission:
         # measurements for the report
         self.frames = 0
         self.frames_not_found = 0  # the tracker kept its box without seeing the target
-        self.latencies: list[float] = []
-        self.setpoint_times: list[float] = []
+        # machine floats, not lists of Python floats: one per tick for the whole flight (an hour: 72,000)
+        self.latencies = array("d")
+        self.setpoint_times = array("d")
         self._latency_capture: float | None = None
         self._last_measured_capture: float | None = None
         self.phase = "connect"

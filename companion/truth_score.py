@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import threading
+from array import array
 from types import SimpleNamespace
 from typing import Any, Sequence
 
@@ -30,7 +31,7 @@ def truth_from_record(record: dict | None) -> Any:
                            target_ned=record.get("target_ned"))
 
 
-def _stats(values: Sequence[float]) -> dict:
+def _stats(values: "Sequence[float] | array") -> dict:
     arr = np.asarray(values, dtype=float)
     if arr.size == 0:
         return {"mean": None, "rms": None, "n": 0}
@@ -50,11 +51,13 @@ class TruthScore:
         self.standoff_m, self.height_m = float(standoff_m), float(height_m)
         self._lock = threading.Lock()
         self._truth: Any = None
-        self.in_view: list[bool] = []
-        self.ious: list[float] = []
-        self.tick_times: list[float] = []
-        self.distance_errors: list[float] = []
-        self.height_errors: list[float] = []
+        # typed arrays, not lists: a tick adds 3 and a frame 2 values, for the whole flight; as
+        # Python floats in lists an hour's follow kept ~11 MB, as machine values ~3 MB
+        self.in_view = array("b")  # 1 in view, 0 not
+        self.ious = array("d")
+        self.tick_times = array("d")
+        self.distance_errors = array("d")
+        self.height_errors = array("d")
 
     def frame(self, truth: Any, box: Sequence[float] | None, initial: bool = False) -> None:
         """One processed frame: its truth and the tracker's box. The frame a tracker was

@@ -74,6 +74,22 @@ def demo_world(seed: int = 0, **overrides) -> "WorldConfig":
     return WorldConfig(**fields)
 
 
+# The soak scenario (`statrack fly --scenario endurance`): a target that stays followable for
+# hours, so that a long flight measures the companion rather than the tracker's worst moment.
+# The car drives one steady circle, 4 m/s on a 25 m radius (0.16 rad/s, a lap in 39 s), that
+# keeps it within 70 m of home (so home steering never cuts in); no look-alike, no bridge, no
+# trees. The demo and random scenarios lose the shipped model within minutes at some turn,
+# crossing or occlusion, and a lost target ends the mission (the lost ladder's return).
+ENDURANCE_SCRIPT = (("turn", 60.0, 4.0, 0.16),)
+
+
+def endurance_world(seed: int = 0, **overrides) -> "WorldConfig":
+    """The long-flight scenario of `statrack fly --scenario endurance` (benchmarks/bench_soak.py)."""
+    fields = dict(seed=seed, target_kind="car", script=ENDURANCE_SCRIPT, distractors=0, bridge=False, trees=0)
+    fields.update(overrides)
+    return WorldConfig(**fields)
+
+
 @dataclass(frozen=True)
 class MovingObject:
     """A flat object on the ground; state(t) interpolates a trajectory sampled at `rate` Hz."""

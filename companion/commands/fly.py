@@ -96,9 +96,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "...); repeatable; the run's settings are recorded")
     p.add_argument("--seconds", type=float, default=60.0, help="how long to follow")
     p.add_argument("--seed", type=int, default=0, help="simulated world and vehicle seed")
-    p.add_argument("--scenario", choices=["random", "demo"], default="random",
-                   help="--sim world: random (seeded drive) or demo (scripted turns, stop-and-go, a crossing "
-                        "look-alike at 40 s, a bridge over the road at 75 s)")
+    p.add_argument("--scenario", choices=["random", "demo", "endurance"], default="random",
+                   help="--sim world: random (seeded drive), demo (scripted turns, stop-and-go, a crossing "
+                        "look-alike at 40 s, a bridge over the road at 75 s) or endurance (one steady circle with "
+                        "nothing in the way, followable for hours: soak tests)")
     p.add_argument("--end", choices=["hold", "return", "land"], default="hold", help="how the mission ends")
     p.add_argument("--no-takeoff", action="store_true", help="the vehicle is already flying")
     p.add_argument("--height", type=float, default=15.0, help="follow height above home (m)")
@@ -119,6 +120,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "on the ground (the report and plot show the setpoints that would have been sent)")
     p.add_argument("--quiet", action="store_true",
                    help="no live status (a line kept up to date in a terminal, else a log line every 5 s)")
+    p.add_argument("--sample-resources", type=float, metavar="SECONDS",
+                   help="every SECONDS of mission time during the follow, sample this process's memory (RSS), "
+                        "threads and open descriptors, the recording's size and the simulator's memory into the "
+                        "report's `resources` (a soak test: benchmarks/bench_soak.py)")
     rec = p.add_argument_group("recording (every run records one MCAP file; see README: Recorded flights)")
     rec.add_argument("--record", help="MCAP recording path (default: runs/fly/<UTC time>.mcap)")
     rec.add_argument("--no-record", action="store_true", help="do not record this run")
@@ -304,9 +309,20 @@ def _real_camera(args: argparse.Namespace, frame_shape: tuple[int, ...]):
     return camera
 
 
+def _with_resource_sampler(interval_s: float, observer, record_path: Path | None, sim_proc):
+    """The flight's observer with a resource sampler beside it (`--sample-resources`)."""
+    from companion.observers import ObserverGroup
+    from companion.resource_sampler import ResourceSampler
+
+    if not (interval_s > 0):
+        raise CommandError(f"--sample-resources must be a positive number of seconds, got {interval_s:g}")
+    others = {"simulator": sim_proc.pid} if sim_proc is not None else {}
+    return ObserverGroup(observer, ResourceSampler(interval_s, record_path, others))
+
+
 def _sim_world(args: argparse.Namespace, boot_s: float, start_when_up: bool):
     """The simulated world of --sim or --source sim:URL, from --scenario and --seed."""
-    from sim_bridge.world import WorldConfig, demo_world
+    from sim_bridge.world import WorldConfig, demo_world, endurance_world
 
     if start_when_up:  # another process's autopilot: world time starts once the vehicle is up
         world_kw = dict(seed=args.seed, start_ne=(args.distance, 0.0), start_delay_s=8.0,
@@ -314,7 +330,8 @@ def _sim_world(args: argparse.Namespace, boot_s: float, start_when_up: bool):
     else:  # the target waits where the camera will look after takeoff, until the vehicle is up
         world_kw = dict(seed=args.seed, start_ne=(args.distance, 0.0),
                         start_delay_s=boot_s + args.height / 1.5 + 8.0, duration_s=args.seconds + 120.0)
-    return demo_world(**world_kw) if args.scenario == "demo" else WorldConfig(**world_kw)
+    worlds = {"demo": demo_world, "endurance": endurance_world}
+    return worlds[args.scenario](**world_kw) if args.scenario in worlds else WorldConfig(**world_kw)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -438,6 +455,8 @@ def run(args: argparse.Namespace) -> int:
             log.warning("dry run: nothing that could move the vehicle will be sent")
         # scored against the simulator's truth where there is one; a real camera has none
         observer = TruthScore(cfg.follow.standoff_m, cfg.follow.height_m) if simulated else None
+        if args.sample_resources is not None:
+            observer = _with_resource_sampler(args.sample_resources, observer, record_path, sim_proc)
         mission = Mission(link, source, tracker, camera, cfg, gcs=gcs, recorder=recorder, clock=clock,
                           observer=observer)
         status = None if args.quiet else StatusLine(mission.status).start()
@@ -463,8 +482,8 @@ def run(args: argparse.Namespace) -> int:
             from .sim import stop_simulator
 
             stop_simulator(sim_proc)
-    if observer is None:
-        report.update(TruthScore.empty_report())  # the same keys, nothing measured
+    for key, value in TruthScore.empty_report().items():  # the same keys without truth, nothing measured
+        report.setdefault(key, value)
     report.update(tracker=getattr(tracker, "name", args.tracker), autopilot=args.autopilot, link=args.link,
                   simulated=simulated, seed=args.seed, torch_threads=threads, lockstep=bool(args.lockstep),
                   sim_latency_ms=lockstep_latency_ms(args) if args.lockstep else None,
@@ -482,12 +501,12 @@ def run(args: argparse.Namespace) -> int:
     out.write_text(json.dumps(report, indent=2) + "\n")  # first: a failed video or plot must not lose it
     if recording_stats is not None and (args.video or args.plot):
         from companion.commands.replay import write_outputs
-        from companion.recording_reader import read_recording
+        from companion.recording_stream import open_recording
         from companion.replay import replay
         from tracker.errors import StatrackError
 
         try:
-            recording = read_recording(record_path)
+            recording = open_recording(record_path)  # lazily: a long flight's frames do not fit in memory
             outputs.update(write_outputs(recording, replay(recording, "recorded", progress=False), args.video,
                                          args.plot, args.tlog, progress=False))
         except StatrackError as exc:
