@@ -16,7 +16,8 @@ from mcap.writer import Writer
 from companion.cli import main
 from companion.recording import Recorder, RecordingConfig, RecordingError
 from companion.recording_reader import read_recording
-from companion.topics import TICK
+from companion.recording_stream import open_recording
+from companion.topics import MEASUREMENT, TICK
 
 RUN = {"mission": {}, "camera": {}, "tracker": {"name": "test"}}
 
@@ -178,3 +179,60 @@ def test_replay_cli_reports_bad_files_without_traceback(tmp_path, capsys):
     assert main(["replay", str(junk)]) == 2
     err = capsys.readouterr().err
     assert "not an MCAP file" in err and "Traceback" not in err
+
+
+def _steps(recording) -> list[tuple]:
+    return [(s.event, s.truth, s.image) for s in recording.steps()]
+
+
+def test_the_lazy_reader_gives_what_the_whole_file_reader_gives(tmp_path):
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, RUN, RecordingConfig(image_format="png", chunk_bytes=4096, image_fps=10.0))
+    t0 = time.monotonic()
+    for k in range(30):  # 20 fps offered, 10 stored
+        t = t0 + 0.05 * k
+        rec.frame(k, t, _image(k))
+        rec.truth(k, t, SimpleNamespace(box=(1.0, 2.0, 3.0, 4.0), visibility=1.0, in_view=True,
+                                        target_ned=(float(k), 2.0 * k, 0.0)))
+        rec.event(MEASUREMENT, t, {"seq": 2 * k, "frame_index": k, "capture_time": t})
+        rec.event(TICK, t, {"seq": 2 * k + 1, "now": t})
+    rec.safety_event(t0 + 0.3, "stale", "no vision result")
+    rec.close({"end_state": "hold"})
+    whole, lazy = read_recording(path), open_recording(path)
+    assert lazy.config == whole.config and lazy.summary is None  # nothing read past the config yet
+    assert _steps(lazy) == _steps(whole)  # every event with its frame's truth and image, in order
+    assert sum(s.image is not None for s in lazy.steps()) == len(whole.images) == 15
+    assert lazy.complete and lazy.summary == whole.summary and lazy.safety == whole.safety
+    wanted = [0, 1, 2, 2, 4, 29]  # stored, not stored, twice, ..., past the last stored one
+    got = list(lazy.images_for(wanted))
+    assert [g is None for g in got] == [False, True, False, False, False, True]
+    assert all(np.array_equal(a, b) for a, b in zip(got, whole.images_for(wanted)) if a is not None)
+    assert np.array_equal(lazy.truth_path(), whole.truth_path()) and lazy.truth_path().shape == (30, 2)
+
+
+def test_the_lazy_reader_stops_where_the_whole_file_reader_stops(tmp_path, caplog):
+    data = _many_chunks(tmp_path / "full.mcap", 4096, 60)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    with caplog.at_level("WARNING", logger="companion.recording_stream"):
+        lazy = open_recording(cut)
+        events = [s.event for s in lazy.steps()]
+        list(lazy.steps())  # a second pass: the same stop, no second warning
+    warnings = [r.getMessage() for r in caplog.records]
+    assert warnings == [f"{cut}: read up to the last complete chunk ({lazy.truncated})"]
+    whole = read_recording(cut)
+    assert lazy.truncated is not None and lazy.truncated == whole.truncated and not lazy.complete
+    assert events == whole.events and 0 < len(events) < 60
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"", "not an MCAP file"),
+    (b"\x89MCAP0\r\n", "damaged before its first complete chunk"),
+])
+def test_the_lazy_reader_refuses_bad_files_on_opening(tmp_path, content, message):
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(RecordingError, match=message):
+        open_recording(path)
+    with pytest.raises(RecordingError, match="recording not found"):
+        open_recording(tmp_path / "missing.mcap")
