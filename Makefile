@@ -26,8 +26,14 @@ run: $(STAMP)
 	$(VENV)/bin/statrack fly --sim --scenario demo --tracker demo --seconds 120 --report runs/demo/report.json \
 		--record runs/demo/flight.mcap --video runs/demo/overlay.mp4 --plot runs/demo/flight.png
 
+# Two workers (pytest-xdist): much of the suite waits on simulators and subprocesses, and two
+# workers overlap those waits; the few tests that time a wall-clock reaction (marker `realtime`)
+# run alone afterwards. TEST_WORKERS=1 runs the suite in one process.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not realtime" --durations=20
+	$(PY) -m pytest -q -m realtime
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"

@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import torch
 
 from tracker.bench import excite_batchnorm as randomize_batchnorm  # noqa: F401  (shared with the benchmark)
 
-from tracker.threads import default_threads  # noqa: E402
+from tracker.threads import default_threads, threads_per_worker  # noqa: E402
 
-# The product's rule (one thread less than the cores, at least one): tests start simulator and
-# companion processes beside this one, and two OpenMP threads spinning beside them on two cores
-# make a flight or a replay many times slower.
-torch.set_num_threads(min(default_threads(), torch.get_num_threads()))
+# The product's rule (one thread less than the cores, at least one), shared among the suite's
+# parallel workers (`make test` runs pytest-xdist): tests start simulator and companion processes
+# beside this one, and two OpenMP threads spinning beside them on two cores make a flight or a
+# replay many times slower.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+torch.set_num_threads(min(threads_per_worker(default_threads(), _WORKERS), torch.get_num_threads()))
 
 
 @pytest.fixture
