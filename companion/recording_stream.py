@@ -113,7 +113,9 @@ class RecordingStream:
         self.safety: list[dict] = []  # {"t", "kind", "detail"}, t in run seconds
         self.bytes_read = 0
         self._warned = False
-        self.config = self._read_config()
+        self._opened = False  # the run config has been read: passes from now on report what they find
+        self.config: dict = self._read_config()
+        self._opened = True
 
     @property
     def complete(self) -> bool:
@@ -172,9 +174,10 @@ class RecordingStream:
                 truncated = f"damaged record ({_describe(exc)})"
             bytes_read = f.tell()
         self.truncated, self.summary, self.bytes_read = truncated, summary, bytes_read
-        if hasattr(self, "config"):  # not while the config itself is looked for
-            self.safety = [{"t": self.run_time(s["ns"]), "kind": s["kind"], "detail": s["detail"]} for s in safety]
-        if truncated and not self._warned and hasattr(self, "config"):
+        if not self._opened:  # the pass that looked for the run config: the caller reports
+            return
+        self.safety = [{"t": self.run_time(s["ns"]), "kind": s["kind"], "detail": s["detail"]} for s in safety]
+        if truncated and not self._warned:
             self._warned = True
             log.warning("%s: read up to the last complete chunk (%s)", self.path, truncated)
 
