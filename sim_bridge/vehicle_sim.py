@@ -89,6 +89,10 @@ class SimConfig:
     sysid: int = 1
     compid: int = 1
     lockstep: bool = False
+    # a lockstep client silent this long (wall seconds) is no longer waited for: one that left for
+    # good (a companion that exited, its camera link still counted) would hold simulated time for
+    # ever; long enough that a slow first frame (a compiled model's warm-up) never trips it
+    lockstep_silence_s: float = 60.0
     setpoint_log: str | None = None  # a JSON line appended for every velocity setpoint received (what the vehicle got)
     signing: SigningConfig | None = None  # MAVLink 2 signing on every link: unsigned packets are dropped
 
@@ -114,6 +118,7 @@ class Link:
         self.bad_packets = 0
         self.lockstep_allowed_ms: int | None = None  # set once the client takes part in lockstep
         self.lockstep_answered_ms = -1
+        self.last_heard_wall = -math.inf  # monotonic wall time of the last message from the client
 
     def set_rate(self, msg_id: int, interval_s: float | None) -> None:
         if interval_s is None:
@@ -241,6 +246,13 @@ class VehicleSimulator:
         return int(round(self.now * 1000.0))
 
     def _lockstep_links(self) -> list[Link]:
+        silence = self.cfg.lockstep_silence_s
+        now = time.monotonic()
+        for link in self.links:
+            if link.lockstep_allowed_ms is not None and now - link.last_heard_wall > silence:
+                log.warning("lockstep: nothing heard on %s for %.0f s: simulated time no longer waits for it "
+                            "(its next allowance takes it back)", link.url, silence)
+                link.lockstep_allowed_ms = None
         return [link for link in self.links if link.lockstep_allowed_ms is not None]
 
     def _lockstep_may_step(self) -> bool:
@@ -321,6 +333,7 @@ class VehicleSimulator:
                     break
                 if msg is None:
                     break
+                link.last_heard_wall = time.monotonic()
                 if msg.get_type() == "BAD_DATA":
                     link.bad_packets += 1
                     continue

@@ -131,6 +131,27 @@ def test_the_simulator_keeps_still_until_allowed_and_boots_in_simulated_time(tmp
         client.close()
 
 
+def test_a_lockstep_client_that_left_no_longer_holds_simulated_time(tmp_path):
+    """Two lockstep clients step together; one falls silent for good (a companion that exited,
+    its second link still counted): after --lockstep-timeout of silence the other steps alone,
+    and the log says why."""
+    sim_urls, urls = loopback_links("px4", 2)
+    log_path = tmp_path / "sim.log"
+    with simulator("px4", sim_urls[0], log_path, "--lockstep", "--lockstep-timeout", "1.5", "--mavlink", sim_urls[1]):
+        staying, leaving = Client(urls[0]), Client(urls[1])
+        staying.wait_heartbeat()
+        leaving.wait_heartbeat()
+        for t in range(10, 110, 10):  # both take part: the allowance is the smaller of the two
+            leaving.conn.mav.system_time_send(0, t)
+            assert _step(staying, t) == t
+        leaving.close()
+        wall = time.monotonic()
+        assert _step(staying, 500, deadline_s=20.0) == 500, "the departed client still holds simulated time"
+        assert time.monotonic() - wall >= 1.0, "stepped on without waiting for the silent client"
+        staying.close()
+    assert "simulated time no longer waits for it" in log_path.read_text()
+
+
 def _fly(tmp_path, name: str, *args: str) -> tuple[dict, object]:
     report, flight = tmp_path / f"{name}.json", tmp_path / f"{name}.mcap"
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--sim", "--lockstep", *args,

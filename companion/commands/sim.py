@@ -36,6 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="advance simulated time only as far as the lockstep clients allow (SYSTEM_TIME "
                         "both ways on their links; statrack fly --lockstep is such a client): "
                         "reproducible from a seed and as fast as the client; --speed does not apply")
+    p.add_argument("--lockstep-timeout", type=float, default=60.0, metavar="SECONDS",
+                   help="with --lockstep: a client silent this many wall seconds is no longer waited for (one "
+                        "that left must not hold simulated time for ever); its next allowance takes it back")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--boot-time", type=float,
                    help=f"simulated seconds until armable (default {describe_boot_times()})")
@@ -67,12 +70,15 @@ def run(args: argparse.Namespace) -> int:
     if args.speed <= 0:
         raise CommandError("--speed must be positive")
     signing = signing_from_args(args)  # a bad key file is refused before any link opens
+    if not args.lockstep_timeout > 0:
+        raise CommandError(f"--lockstep-timeout must be a positive number of seconds, got {args.lockstep_timeout:g}")
     for url in args.mavlink or []:
         if not url.startswith(("udpout:", "udpin:", "tcpin:", "tcp:", "udp:")):
             raise CommandError(f"unsupported MAVLink URL {url!r}; use udpout:HOST:PORT, udpin:HOST:PORT or "
                                "tcpin:HOST:PORT")
     config = SimConfig(autopilot=args.autopilot, urls=args.mavlink or [], speed=args.speed, seed=args.seed,
-                       lockstep=args.lockstep, setpoint_log=args.setpoint_log,
+                       lockstep=args.lockstep, lockstep_silence_s=args.lockstep_timeout,
+                       setpoint_log=args.setpoint_log,
                        boot_time_s=args.boot_time, wind_ned=_floats(args.wind, 3, "--wind"),
                        home=_floats(args.home, 3, "--home") if args.home else None, signing=signing)
     return main(config, ready_file=args.ready_file)
