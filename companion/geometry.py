@@ -1,8 +1,12 @@
-"""Camera geometry for following: pixel -> ray in NED (intrinsics, lens distortion, mount or gimbal
-pitch, vehicle attitude at the frame's capture time) -> point on flat ground, given the height above
-ground.
+"""Camera geometry for following: pixel -> ray in NED (intrinsics, lens distortion, and the camera's
+orientation at the frame's capture time) -> point on flat ground, given the height above ground.
 
-Axes: camera x right, y down, z forward; body x forward, y right, z down; NED world.
+The camera's orientation is either a reported gimbal attitude in the earth frame (`camera_attitude`:
+roll, pitch, yaw of the camera's forward axis, e.g. `companion.gimbal.GimbalAttitude.earth`), or,
+where no gimbal reports, the vehicle's attitude and the model's fixed mount (`mount_pitch_deg`, on
+an assumed roll/pitch-stabilised mount when `gimbal`, else fixed to the body).
+
+Axes: camera x right, y down, z forward; body (and gimbal) x forward, y right, z down; NED world.
 """
 
 from __future__ import annotations
@@ -50,6 +54,12 @@ def rotation_ned_from_body(roll: float, pitch: float, yaw: float) -> np.ndarray:
     return np.array([[cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
                      [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
                      [-sp, sr * cp, cr * cp]])
+
+
+def camera_rotation_ned(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R_ned_from_camera of a camera whose forward axis has this attitude in the earth frame
+    (ZYX Euler, radians): a gimbal's reported attitude, with no vehicle attitude or mount in it."""
+    return rotation_ned_from_body(roll, pitch, yaw) @ CAM_IN_BODY
 
 
 def _finite(value: object) -> bool:
@@ -144,8 +154,12 @@ class CameraModel:
                               f"{self.width}x{self.height}: use a calibration made at the stream's "
                               f"resolution (or set the stream to the calibrated one)")
 
-    def rotation(self, roll: float, pitch: float, yaw: float, gimbal_pitch_deg: float | None = None) -> np.ndarray:
-        """R_ned_from_camera at the given vehicle attitude."""
+    def rotation(self, roll: float, pitch: float, yaw: float, gimbal_pitch_deg: float | None = None,
+                 camera_attitude: tuple[float, float, float] | None = None) -> np.ndarray:
+        """R_ned_from_camera: from `camera_attitude` (a reported gimbal's earth-frame roll, pitch, yaw)
+        when given, else from the vehicle attitude and the fixed mount."""
+        if camera_attitude is not None:
+            return camera_rotation_ned(*camera_attitude)
         cam_pitch = gimbal_pitch_deg if (self.gimbal and gimbal_pitch_deg is not None) else self.mount_pitch_deg
         mount = rotation_ned_from_body(0.0, math.radians(cam_pitch), 0.0)
         body = rotation_ned_from_body(0.0, 0.0, yaw) if self.gimbal else rotation_ned_from_body(roll, pitch, yaw)
@@ -162,15 +176,19 @@ class CameraModel:
         return np.array([float(x), float(y), 1.0])
 
     def ray_ned(self, u: float, v: float, roll: float, pitch: float, yaw: float,
-                gimbal_pitch_deg: float | None = None) -> np.ndarray:
-        """The unit ray in NED through pixel (u, v) at the given vehicle attitude."""
-        ray = self.rotation(roll, pitch, yaw, gimbal_pitch_deg) @ self.ray_camera(u, v)
+                gimbal_pitch_deg: float | None = None,
+                camera_attitude: tuple[float, float, float] | None = None) -> np.ndarray:
+        """The unit ray in NED through pixel (u, v) at the given vehicle (or camera) attitude."""
+        ray = self.rotation(roll, pitch, yaw, gimbal_pitch_deg, camera_attitude) @ self.ray_camera(u, v)
         return ray / np.linalg.norm(ray)
 
     def ground_point(self, u: float, v: float, vehicle_ned: np.ndarray, roll: float, pitch: float, yaw: float,
-                     ground_down: float = 0.0, gimbal_pitch_deg: float | None = None) -> np.ndarray | None:
-        """(north, east) where the pixel's ray meets the ground, or None at or above the horizon."""
-        ray = self.ray_ned(u, v, roll, pitch, yaw, gimbal_pitch_deg)
+                     ground_down: float = 0.0, gimbal_pitch_deg: float | None = None,
+                     camera_attitude: tuple[float, float, float] | None = None) -> np.ndarray | None:
+        """(north, east) where the pixel's ray meets the ground, or None at or above the horizon.
+        `camera_attitude`: a reported gimbal's earth-frame attitude, which replaces the vehicle's
+        attitude and the fixed mount."""
+        ray = self.ray_ned(u, v, roll, pitch, yaw, gimbal_pitch_deg, camera_attitude)
         height = ground_down - float(vehicle_ned[2])
         if ray[2] <= 1e-3 or height <= 0.1:
             return None

@@ -118,6 +118,7 @@ class Mission:
         # measurements for the report
         self.frames = 0
         self.frames_not_found = 0  # the tracker kept its box without seeing the target
+        self.gimbal_frames = 0  # frames whose geometry used the gimbal's reported attitude
         # machine floats, not lists of Python floats: one per tick for the whole flight (an hour: 72,000)
         self.latencies = array("d")
         self.setpoint_times = array("d")
@@ -330,8 +331,11 @@ class Mission:
 
     # -- vision ------------------------------------------------------------------------------
     def _pose_at(self, t: float) -> Pose:
-        # the vehicle's attitude and position when the frame was captured, not the newest ones
-        return Pose.of(self.link.state_at(t) if hasattr(self.link, "state_at") else self.link.snapshot())
+        # the vehicle's attitude and position when the frame was captured, not the newest ones, and
+        # the gimbal's then where the link reads one (None: the camera model's fixed mount)
+        state = self.link.state_at(t) if hasattr(self.link, "state_at") else self.link.snapshot()
+        gimbal = self.link.gimbal_at(t) if hasattr(self.link, "gimbal_at") else None
+        return Pose.of(state, gimbal)
 
     def _process(self, frame: Frame) -> None:
         if frame.image is not None and frame.image.shape[:2] != (self.camera.height, self.camera.width):
@@ -356,6 +360,7 @@ class Mission:
         self.frames += 1
         self.frames_not_found += not found
         pose = self._pose_at(frame.capture_time)
+        self.gimbal_frames += pose.gimbal is not None
         with self.lock:
             self._apply_measurement(frame, raw_box, score, valid, pose, initial=False, search_box=hint, found=found)
             if self.observer is not None:
@@ -479,6 +484,7 @@ class Mission:
             "phase_reached": self.phase,
             "frames": self.frames,
             "frames_not_found": self.frames_not_found,
+            "gimbal_frames": self.gimbal_frames,
             **scored,
             "setpoint_rate_hz": rate,
             "setpoints_sent": int(len(times)),

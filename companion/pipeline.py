@@ -18,6 +18,7 @@ import numpy as np
 from .control import FollowConfig, FollowController, VelocitySetpoint
 from .filter import BoxFilter, FilterConfig, GroundFilter
 from .geometry import CameraModel
+from .gimbal import GimbalAttitude
 from .safety import HOLD, LAND, RELEASE, RESUME, RETURN, SafetyConfig, SafetyGovernor, SafetyInputs
 
 Box = tuple[float, float, float, float]
@@ -28,25 +29,38 @@ CMD_HOLD, CMD_RESUME, CMD_RETURN, CMD_LAND, CMD_RELEASE = "hold", "resume", "ret
 
 @dataclass(frozen=True)
 class Pose:
-    """The vehicle's position and attitude at one instant (a frame's capture time)."""
+    """The vehicle's position and attitude at one instant (a frame's capture time), and the
+    gimbal's reported attitude then, where one reports (None: the camera model's fixed mount).
+
+    The gimbal goes into the recording with the pose (only when there is one, so recordings of
+    flights without a gimbal are as before), so a replay computes the same ground points."""
 
     position_ned: tuple[float, float, float]
     roll: float
     pitch: float
     yaw: float
+    gimbal: GimbalAttitude | None = None
 
     @classmethod
-    def of(cls, state: Any) -> "Pose":
+    def of(cls, state: Any, gimbal: GimbalAttitude | None = None) -> "Pose":
         return cls(tuple(float(v) for v in state.position_ned), float(state.roll), float(state.pitch),
-                   float(state.yaw))
+                   float(state.yaw), gimbal)
+
+    def camera_attitude(self) -> tuple[float, float, float] | None:
+        """The camera's earth-frame (roll, pitch, yaw) from the gimbal; None: use the fixed mount."""
+        return None if self.gimbal is None else self.gimbal.earth(self.yaw)
 
     def to_dict(self) -> dict:
-        return {"position_ned": list(self.position_ned), "roll": self.roll, "pitch": self.pitch, "yaw": self.yaw}
+        out = {"position_ned": list(self.position_ned), "roll": self.roll, "pitch": self.pitch, "yaw": self.yaw}
+        if self.gimbal is not None:
+            out["gimbal"] = self.gimbal.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping) -> "Pose":
+        gimbal = data.get("gimbal")  # absent: no gimbal reported (and every recording from before gimbals)
         return cls(tuple(float(v) for v in data["position_ned"]), float(data["roll"]), float(data["pitch"]),
-                   float(data["yaw"]))
+                   float(data["yaw"]), None if gimbal is None else GimbalAttitude.from_dict(gimbal))
 
 
 @dataclass(frozen=True)
@@ -141,7 +155,8 @@ class FollowPipeline:
             return MeasureOutcome(True, None, False)
         u, v = self.camera.box_foot(self.box_filter.box_at(capture_time))
         position = np.asarray(pose.position_ned, dtype=float)
-        point = self.camera.ground_point(u, v, position, pose.roll, pose.pitch, pose.yaw)
+        point = self.camera.ground_point(u, v, position, pose.roll, pose.pitch, pose.yaw,
+                                         camera_attitude=pose.camera_attitude())
         if point is None:
             return MeasureOutcome(True, None, False)
         height = max(-float(position[2]), 1.0)

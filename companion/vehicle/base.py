@@ -17,6 +17,7 @@ import numpy as np
 from tracker.errors import StatrackError
 
 from ..clock import LockstepClock, MonotonicClock
+from ..gimbal import GimbalAttitude
 
 log = logging.getLogger(__name__)
 
@@ -206,6 +207,11 @@ class VehicleLink(Protocol):
     def send_velocity(self, north: float, east: float, down: float, yaw_rate: float) -> None: ...
 
     def snapshot(self) -> VehicleState: ...
+
+    def gimbal_at(self, t: float) -> "GimbalAttitude | None":
+        """The gimbal's reported attitude at time t, or None (no gimbal, or none reported near t):
+        the camera model's fixed mount is used then. A link without it counts as None."""
+        ...
 
     def hold(self) -> int: ...
 

@@ -9,6 +9,12 @@ MAVSDK 4.1 against ArduCopter SITL):
 - Velocity goes as `VelocityBodyYawspeed` (the only type with a yaw *rate*): NED velocities are
   rotated into the heading frame with the newest yaw.
 - Link loss is detected from the attitude stream's own timestamps, not MAVSDK's 3 s timeout.
+- No gimbal: MAVSDK's Gimbal plugin gives a gimbal's attitude (`subscribe_attitude`) only once a
+  gimbal manager has answered with GIMBAL_MANAGER_INFORMATION, and stamps it with the gimbal
+  device's own time_boot_ms, which MAVSDK offers no way to place on the companion's clock (nor
+  does this link for the vehicle's attitude, which it stamps when polled). `gimbal_at` is
+  therefore always None and the geometry uses the camera model's fixed mount; the pymavlink link
+  reads the gimbal.
 - MAVSDK's `is_armable` on ArduPilot is the SYS_STATUS pre-arm bit of the *current* mode, which in
   STABILIZE (the mode ArduPilot boots in, and forces again when its boot ends) is set before the
   GPS/EKF checks pass, so it says "ready" while arming is still refused. The link therefore puts
@@ -64,6 +70,7 @@ class MavsdkLink:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_attitude_stamp = None
+        self._gimbal_noted = False
         self.sent_setpoints = 0
         self.direct = None  # MAVSDK's mavlink_direct plugin (ArduPilot only)
         self._texts: collections.deque = collections.deque(maxlen=32)  # (serial, text)
@@ -212,6 +219,15 @@ class MavsdkLink:
 
     def state_at(self, t: float) -> VehicleState:
         return state_at(self.snapshot(), self.history, t)
+
+    def gimbal_at(self, t: float) -> None:
+        """Always None: this link does not read a gimbal (see the module's notes), so the geometry
+        uses the fixed mount; said once."""
+        if not self._gimbal_noted:
+            self._gimbal_noted = True
+            log.info("the MAVSDK link does not read a gimbal's attitude: camera geometry uses the fixed mount "
+                     "(--link pymavlink reads GIMBAL_DEVICE_ATTITUDE_STATUS and MOUNT_STATUS)")
+        return None
 
     def _call(self, what: str, fn, *args):
         try:

@@ -17,6 +17,12 @@ messages are stamped with their own time_boot_ms, or else with the step's end.
 With `signing` (MAVLink 2 signing, `companion.mavlink_signing`) every packet sent is signed and a packet
 without a valid, newer signature is dropped before it is handled: telemetry, ACKs and the ground
 station's camera-tracking commands, which arrive on this link too, alike.
+
+A gimbal's reports (GIMBAL_DEVICE_ATTITUDE_STATUS from any component of the vehicle, and
+ArduPilot's MOUNT_STATUS; frames in `companion.gimbal`) go into a history like the vehicle's pose,
+read with `gimbal_at(t)`. The link asks for both at 10 Hz with SET_MESSAGE_INTERVAL without
+waiting for the answer (a vehicle without a gimbal refuses, and a flight without one must not
+take longer), again with the heartbeat until a report arrives, at most GIMBAL_REQUEST_TRIES times.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from pymavlink import mavutil  # noqa: E402
 from ..mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from ..clock import LockstepClock, MonotonicClock  # noqa: E402
+from ..gimbal import GimbalAttitude, GimbalHistory, parse_gimbal_message  # noqa: E402
 from .base import (LinkError, PoseHistory, VehicleState, arm_when_ready, battery_percent, state_at,  # noqa: E402
                    telemetry_plausible, wait_for_altitude)
 from .urls import parse_mavlink_url  # noqa: E402
@@ -52,6 +59,9 @@ VELOCITY_YAW_RATE_MASK = 1479  # use vx, vy, vz and yaw_rate; ignore position, a
 PX4_OFFBOARD, PX4_AUTO = 6, 4
 PX4_TAKEOFF, PX4_LOITER, PX4_RTL, PX4_LAND = 2, 3, 5, 6  # AUTO sub-modes
 AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND, AP_BRAKE = 4, 5, 6, 9, 17
+GIMBAL_MESSAGES = ("GIMBAL_DEVICE_ATTITUDE_STATUS", "MOUNT_STATUS")
+GIMBAL_HZ = 10.0
+GIMBAL_REQUEST_TRIES = 5  # the stream requests sent, 1 s apart, until a gimbal report arrives
 
 
 class PymavlinkLink:
@@ -78,6 +88,8 @@ class PymavlinkLink:
         self.signing = enable_signing(self.conn, signing, f"autopilot link {self.url}")  # before anything is sent
         self.state = VehicleState()
         self.history = PoseHistory()
+        self.gimbal = GimbalHistory()  # the gimbal's reported attitude by time, when one reports
+        self._gimbal_requests_left = 0  # set by request_streams
         self._lock = threading.Lock()
         self._acks: queue.Queue = queue.Queue()
         self._texts: collections.deque = collections.deque(maxlen=32)  # (serial, severity, text)
@@ -113,6 +125,8 @@ class PymavlinkLink:
                                              mav.MAV_STATE_ACTIVE)
             except OSError:
                 pass
+            if self._gimbal_requests_left > 0:
+                self._request_gimbal_streams()
 
     def _receive(self) -> None:
         while not self._stop.is_set():
@@ -173,6 +187,9 @@ class PymavlinkLink:
                 return  # the simulator's discovery heartbeats come at wall-clock moments: not the flight's
         if kind == "COMMAND_ACK" and getattr(msg, "target_component", self.source_component) in (0, self.source_component):
             self._acks.put(msg)
+        if kind in GIMBAL_MESSAGES:  # from the autopilot or a gimbal device component of the vehicle
+            self._gimbal_report(msg)
+            return
         if msg.get_srcComponent() != self.target[1]:
             return
         if kind == "STATUSTEXT":
@@ -208,6 +225,26 @@ class PymavlinkLink:
                 st.battery_pct = battery_percent(msg.battery_remaining)
             elif kind == "EXTENDED_SYS_STATE":
                 st.landed = msg.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+
+    def _gimbal_report(self, msg) -> None:
+        """A gimbal report into the history, stamped as telemetry is (its time_boot_ms in lockstep
+        when the autopilot sent it; a gimbal device has a boot clock of its own, and MOUNT_STATUS
+        carries none: those are stamped when they arrive, or with their step's end)."""
+        if msg.get_srcComponent() == self.target[1]:
+            now = self._stamp(msg)
+        elif self.clock.simulated and self._step_ms is not None:
+            now = self._step_ms / 1000.0
+        else:
+            now = self.clock.now()
+        attitude = parse_gimbal_message(msg)
+        self.gimbal.add(now, attitude)
+        if attitude is not None:
+            self._gimbal_requests_left = 0
+
+    def gimbal_at(self, t: float) -> GimbalAttitude | None:
+        """The gimbal's attitude at time t on the link's clock (a frame's capture time), or None
+        when no gimbal has reported within a second of t: the camera model's fixed mount then."""
+        return self.gimbal.at(t)
 
     def _status_text(self, msg) -> None:
         """The autopilot's own words: kept, so that a refusal can be explained by the text that
@@ -287,6 +324,22 @@ class PymavlinkLink:
                 self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, timeout=1.5)
             except LinkError:
                 log.warning("no answer to SET_MESSAGE_INTERVAL for message %d", msg_id)
+        self._gimbal_requests_left = GIMBAL_REQUEST_TRIES if self.gimbal.reports == 0 else 0
+        self._request_gimbal_streams()
+
+    def _request_gimbal_streams(self) -> None:
+        """GIMBAL_DEVICE_ATTITUDE_STATUS (PX4, ArduPilot 4.3+) and MOUNT_STATUS (ArduPilot 4.2 and
+        older) at GIMBAL_HZ, without waiting for the answers (see the module's notes)."""
+        self._gimbal_requests_left -= 1
+        ids = [mav.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS]
+        if self.autopilot == "ardupilot":
+            ids.append(mav.MAVLINK_MSG_ID_MOUNT_STATUS)
+        for msg_id in ids:
+            try:
+                self.conn.mav.command_long_send(*self.target, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
+                                                1e6 / GIMBAL_HZ, 0, 0, 0, 0, 0)
+            except OSError:
+                pass
 
     def connect(self, timeout: float = 30.0) -> VehicleState:
         end = self.clock.now() + timeout
@@ -445,6 +498,10 @@ class PymavlinkLink:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
+        g = self.gimbal
+        if g.reports or g.refused:
+            log.info("gimbal: %d reports (%d refused); geometry used it for %d frames, the fixed mount for %d",
+                     g.reports, g.refused, g.used, g.fallbacks)
         if self.signing is not None:
             self.signing.log_summary()
         try:
