@@ -14,6 +14,12 @@ marker, so a frame rendered at simulated time t sees exactly the telemetry sent 
 
 With `signing` the bridge's link is signed like the companion's own (an autopilot with signing
 on drops its unsigned stream requests and lockstep allowances) and accepts only signed telemetry.
+
+Where the vehicle reports a gimbal (GIMBAL_DEVICE_ATTITUDE_STATUS, ArduPilot's MOUNT_STATUS; asked
+for at the telemetry rate), the camera renders from the gimbal's reported orientation at the
+pose's time instead of the configured mount: the same messages the companion reads, so the
+camera and the companion's geometry see the same gimbal. MOUNT_STATUS carries no time: it is
+placed at the newest autopilot time the link has seen.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from pymavlink import mavutil  # noqa: E402
 from companion.mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from .camera import Camera, CameraConfig, Pose, RenderedFrame  # noqa: E402
+from .gimbal import GimbalReports  # noqa: E402
 from .world import World, WorldConfig  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -132,6 +139,8 @@ class SimCameraBridge:
         self.telemetry_hz = telemetry_hz
         self.target_system = target_system
         self.poses = PoseBuffer()
+        self.gimbal = GimbalReports()
+        self._boot_time_s = 0.0  # the newest autopilot time seen: MOUNT_STATUS has none of its own
         # tcp: the simulator may still be starting: ten one-second tries, not pymavlink's three
         self.conn = mavutil.mavlink_connection(url, source_system=target_system, source_component=100, retries=10)
         self.signing = enable_signing(self.conn, signing, f"camera link {url}")
@@ -153,7 +162,10 @@ class SimCameraBridge:
 
     # -- telemetry ---------------------------------------------------------------------------
     def _request_streams(self) -> None:
-        for msg_id in (mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+        # a vehicle without a gimbal refuses the two gimbal reports; the others are always there
+        for msg_id in (mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                       mavutil.mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
+                       mavutil.mavlink.MAVLINK_MSG_ID_MOUNT_STATUS):
             self.conn.mav.command_long_send(self.target_system, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                             msg_id, 1e6 / self.telemetry_hz, 0, 0, 0, 0, 0)
 
@@ -170,8 +182,9 @@ class SimCameraBridge:
                 except OSError:
                     pass
             try:
-                msg = self.conn.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED", "SYSTEM_TIME"], blocking=True,
-                                           timeout=0.1)
+                msg = self.conn.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED", "SYSTEM_TIME",
+                                                 "GIMBAL_DEVICE_ATTITUDE_STATUS", "MOUNT_STATUS"],
+                                           blocking=True, timeout=0.1)
             except (OSError, ValueError) as exc:
                 log.debug("bridge receive error: %s", exc)
                 time.sleep(0.1)
@@ -184,7 +197,13 @@ class SimCameraBridge:
                         self._marker_ms = max(self._marker_ms, int(msg.time_boot_ms))
                         self._marker.notify_all()
                 continue
-            t = msg.time_boot_ms / 1000.0
+            if msg.get_type() in ("MOUNT_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS"):
+                # time_boot_ms is the autopilot's clock only when the autopilot sent it (a gimbal
+                # device has its own); otherwise the newest autopilot time seen
+                own_clock = msg.get_type() != "MOUNT_STATUS" and msg.get_srcComponent() == 1
+                self.gimbal.add(msg.time_boot_ms / 1000.0 if own_clock else self._boot_time_s, msg)
+                continue
+            t = self._boot_time_s = msg.time_boot_ms / 1000.0
             if msg.get_type() == "ATTITUDE":
                 self.poses.add_attitude(t, msg.roll, msg.pitch, msg.yaw, msg.yawspeed)
             else:
@@ -227,6 +246,7 @@ class SimCameraBridge:
         if pose is None:
             return None
         pose.gimbal_pitch_deg = self.gimbal_pitch_deg
+        pose.camera_attitude = self.gimbal.earth_at(pose.time_s, pose.yaw)
         # the world is rendered at its own time; the frame keeps the autopilot's
         seen = pose if self.world_time is None else replace(pose, time_s=self.world_time(pose))
         captured_at = self.clock.now() if self.clock is not None else time.monotonic()

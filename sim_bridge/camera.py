@@ -1,5 +1,6 @@
-"""The simulated camera: a pinhole on a fixed mount or a pitch gimbal, rendering the world from
-the vehicle pose with ground-truth target box and visibility.
+"""The simulated camera: a pinhole on a fixed mount or a pitch gimbal, or on a reported gimbal's
+orientation (`Pose.camera_attitude`), rendering the world from the vehicle pose with ground-truth
+target box and visibility.
 
 Camera axes: x right, y down, z forward (OpenCV). The ground (down = 0) is drawn with one
 perspective warp of a tiled texture; objects are flat quads on the ground; tree canopies and
@@ -52,6 +53,9 @@ class Pose:
     velocity_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     yaw_rate: float = 0.0
     gimbal_pitch_deg: float | None = None  # commanded gimbal pitch, when a gimbal is used
+    # the camera's own earth-frame (roll, pitch, yaw), radians, from a gimbal that reports it: replaces
+    # the vehicle attitude and the mount (None: CameraConfig's mount)
+    camera_attitude: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -107,7 +111,10 @@ class Camera:
 
     # -- geometry ----------------------------------------------------------------------------
     def camera_rotation(self, pose: Pose) -> np.ndarray:
-        """R_ned_from_cam for the pose (gimbal: yaw only plus mount/gimbal pitch)."""
+        """R_ned_from_cam for the pose: a reported gimbal's orientation, else the mount (gimbal: yaw
+        only plus mount/gimbal pitch)."""
+        if pose.camera_attitude is not None:
+            return rotation_ned_from_body(*pose.camera_attitude) @ CAM_IN_BODY
         pitch_deg = pose.gimbal_pitch_deg if (self.cfg.gimbal and pose.gimbal_pitch_deg is not None) \
             else self.cfg.mount_pitch_deg
         mount = rotation_ned_from_body(0.0, math.radians(pitch_deg), 0.0)

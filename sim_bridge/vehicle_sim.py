@@ -17,6 +17,11 @@ reached that link's allowance, with its own SYSTEM_TIME (`time_boot_ms` = simula
 marker after which a client has everything the step sent. Until the first allowance arrives the
 simulator sits at time 0 and sends a HEARTBEAT twice a wall second, so that UDP clients can learn
 its address. Other links (a ground station) are served as usual, at simulated rates.
+
+With a gimbal (`SimConfig.gimbal`, sim_bridge/gimbal.py) the vehicle carries a stabilised camera
+gimbal: PX4 streams GIMBAL_DEVICE_ATTITUDE_STATUS unasked, ArduPilot sends MOUNT_STATUS when asked,
+and both take MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW (ArduPilot MAV_CMD_DO_MOUNT_CONTROL too). The
+camera bridge renders from the orientation those reports give.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 from companion.mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from .autopilot import ArduCopter, Behaviour, decode_setpoint, make_personality  # noqa: E402
+from .gimbal import MAV_MOUNT_MODE_MAVLINK_TARGETING, GimbalConfig, SimGimbal  # noqa: E402
 from .physics import Multicopter, VehicleLimits  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -65,7 +71,7 @@ DATA_STREAMS = {
     M.MAV_DATA_STREAM_EXTRA1: [M.MAVLINK_MSG_ID_ATTITUDE],
     M.MAV_DATA_STREAM_EXTRA2: [M.MAVLINK_MSG_ID_VFR_HUD],
     M.MAV_DATA_STREAM_EXTRA3: [M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-                               M.MAVLINK_MSG_ID_SYSTEM_TIME],
+                               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_MOUNT_STATUS],
     M.MAV_DATA_STREAM_RC_CHANNELS: [M.MAVLINK_MSG_ID_RC_CHANNELS],
 }
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -95,6 +101,7 @@ class SimConfig:
     lockstep_silence_s: float = 60.0
     setpoint_log: str | None = None  # a JSON line appended for every velocity setpoint received (what the vehicle got)
     signing: SigningConfig | None = None  # MAVLink 2 signing on every link: unsigned packets are dropped
+    gimbal: GimbalConfig | None = None  # a stabilised camera gimbal that reports its attitude; None: none
 
     def resolved_urls(self) -> list[str]:
         return self.urls or list(DEFAULT_URLS[self.autopilot])
@@ -138,12 +145,15 @@ class VehicleSimulator:
         limits = VehicleLimits(drag=0.3 if any(wind) else 0.0, **descent)
         self.vehicle = Multicopter(limits, wind)
         self.autopilot = make_personality(config.autopilot, self.vehicle, config.boot_time_s)
+        self.gimbal = SimGimbal(config.gimbal) if config.gimbal is not None else None
         self.home = config.resolved_home()
         self.now = 0.0  # simulated seconds since boot (steps x dt, so that it never drifts)
         self.steps = 0
         self.rng = np.random.default_rng(config.seed)
         self.params: dict[str, float] = self._default_params()
         default_streams = PX4_DEFAULT_STREAMS_HZ if config.autopilot == "px4" else {}
+        if self.gimbal is not None and config.autopilot == "px4":  # PX4 streams its gimbal's attitude unasked
+            default_streams = default_streams | {M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: config.gimbal.report_hz}
         self.links = [Link(u, config.sysid, config.compid, default_streams, config.signing)
                       for u in config.resolved_urls()]
         self._setpoint_log = open(config.setpoint_log, "a") if config.setpoint_log else None
@@ -162,6 +172,11 @@ class VehicleSimulator:
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
             M.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat, M.MAVLINK_MSG_ID_RC_CHANNELS: self._send_rc_channels,
         }
+        if self.gimbal is not None:  # the report each autopilot sends (ArduPilot as 4.2 did)
+            if config.autopilot == "px4":
+                self.senders[M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS] = self._send_gimbal_status
+            else:
+                self.senders[M.MAVLINK_MSG_ID_MOUNT_STATUS] = self._send_mount_status
 
     def _default_params(self) -> dict[str, float]:
         # the battery model's two parameters, on both personalities, as PX4 SITL names them:
@@ -304,6 +319,8 @@ class VehicleSimulator:
         command = ap.command(self.now)
         airborne, sink_rate = self.vehicle.state.position_ned[2] < 0.0, float(self.vehicle.state.velocity_ned[2])
         self.vehicle.step(dt, command, ap.armed)
+        if self.gimbal is not None:
+            self.gimbal.step(dt, self.vehicle.state.yaw)
         if isinstance(ap, ArduCopter) and airborne and self.vehicle.state.position_ned[2] >= 0.0 and sink_rate > 0.1:
             ap.say(ap.SEVERITY_INFO, f"SIM Hit ground at {sink_rate:.2f} m/s")  # as ArduPilot SITL reports it
         ap.after_step(self.now)
@@ -514,6 +531,16 @@ class VehicleSimulator:
             return M.MAV_RESULT_ACCEPTED
         if cmd in (M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_SET_HOME):
             return M.MAV_RESULT_ACCEPTED
+        if cmd == M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW and self.gimbal is not None:
+            if int(p[6]) not in (0, 1):  # param7: the gimbal device id (0: all); this vehicle has one
+                return M.MAV_RESULT_DENIED
+            return M.MAV_RESULT_ACCEPTED if self.gimbal.command(float(p[0]), float(p[1]), int(p[4])) \
+                else M.MAV_RESULT_DENIED
+        if cmd == M.MAV_CMD_DO_MOUNT_CONTROL and self.gimbal is not None and not px4:
+            # ArduPilot: param1 pitch, param3 yaw (body frame) in degrees, param7 the mount mode
+            if int(p[6]) != MAV_MOUNT_MODE_MAVLINK_TARGETING:
+                return M.MAV_RESULT_UNSUPPORTED
+            return M.MAV_RESULT_ACCEPTED if self.gimbal.command(float(p[0]), float(p[2]), 0) else M.MAV_RESULT_FAILED
         return M.MAV_RESULT_UNSUPPORTED
 
     def _data_stream(self, link: Link, msg) -> None:
@@ -611,6 +638,13 @@ class VehicleSimulator:
         q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
              cr * cp * sy - sr * sp * cy)
         link.conn.mav.attitude_quaternion_send(self.time_boot_ms, *q, s.roll_rate, s.pitch_rate, s.yaw_rate)
+
+    def _send_gimbal_status(self, link: Link) -> None:
+        s = self.vehicle.state
+        self.gimbal.send_device_attitude_status(link.conn.mav, self.time_boot_ms, s.yaw, s.yaw_rate)
+
+    def _send_mount_status(self, link: Link) -> None:
+        self.gimbal.send_mount_status(link.conn.mav, self.vehicle.state.yaw)
 
     def _send_local_position(self, link: Link) -> None:
         s = self.vehicle.state

@@ -105,6 +105,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--height", type=float, default=15.0, help="follow height above home (m)")
     p.add_argument("--distance", type=float, default=15.0, help="stand-off distance (m)")
     p.add_argument("--sim-boot-time", type=float, help="simulated seconds until armable (default: the autopilot's)")
+    p.add_argument("--gimbal", action="store_true",
+                   help="with --sim: the simulated vehicle carries a stabilised gimbal that reports its attitude "
+                        "(statrack sim --gimbal); the camera renders from it and the geometry uses it")
     p.add_argument("--lockstep", action="store_true",
                    help="with --sim: simulated time in lockstep with the simulator, advanced in 10 ms steps "
                         "only when the companion has finished with each one; the same seed gives the same "
@@ -150,6 +153,8 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
         extra += [SIGNING_OPTION, str(Path(args.signing_key).resolve())]
     if args.sim_boot_time is not None:
         extra += ["--boot-time", str(args.sim_boot_time)]
+    if args.gimbal:
+        extra += ["--gimbal"]
     proc = start_simulator(args.autopilot, sim_urls, extra, log_level="WARNING")  # returns once it listens
     return proc, client_urls[0], client_urls[1], (client_urls[2] if len(client_urls) > 2 else None)
 
@@ -253,6 +258,8 @@ def check_arguments(args: argparse.Namespace) -> None:
     if args.signing_key is not None and args.link == "mavsdk":
         raise CommandError(f"{SIGNING_OPTION} needs --link pymavlink: MAVSDK cannot sign MAVLink (the mavsdk package "
                            "has no signing setting), so its link would be refused by a signing autopilot")
+    if args.gimbal and not args.sim:
+        raise CommandError("--gimbal is the simulator's (--sim); a real vehicle's gimbal is read whenever it reports")
     if args.sim or is_sim_source(args.source):
         if args.camera or args.hfov is not None:
             raise CommandError("--camera and --hfov describe a real camera: the simulated one has its own")

@@ -47,6 +47,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--setpoint-log", metavar="PATH",
                    help="write every velocity setpoint the simulator receives as a JSON line (time, link, frame, "
                         "velocity, yaw rate, accepted): what arrived at the autopilot, for checking a companion")
+    p.add_argument("--gimbal", action="store_true",
+                   help="the vehicle carries a stabilised camera gimbal (roll and pitch held relative to the horizon, "
+                        "yaw following the vehicle) and reports it: GIMBAL_DEVICE_ATTITUDE_STATUS (px4), MOUNT_STATUS "
+                        "(ardupilot); the camera bridge renders from it")
+    p.add_argument("--gimbal-pitch", type=float, metavar="DEG",
+                   help="with --gimbal: the pitch it holds, negative below the horizon (default -45, the camera's "
+                        "mount pitch); MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW changes it in flight")
     p.add_argument("--ready-file", metavar="PATH",
                    help="write this file once every link is open (TCP servers listening): for a script or "
                         "service that starts the simulator and must wait for it")
@@ -70,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
     if args.speed <= 0:
         raise CommandError("--speed must be positive")
     signing = signing_from_args(args)  # a bad key file is refused before any link opens
+    gimbal = _gimbal_config(args)
     if not args.lockstep_timeout > 0:
         raise CommandError(f"--lockstep-timeout must be a positive number of seconds, got {args.lockstep_timeout:g}")
     for url in args.mavlink or []:
@@ -80,8 +88,23 @@ def run(args: argparse.Namespace) -> int:
                        lockstep=args.lockstep, lockstep_silence_s=args.lockstep_timeout,
                        setpoint_log=args.setpoint_log,
                        boot_time_s=args.boot_time, wind_ned=_floats(args.wind, 3, "--wind"),
-                       home=_floats(args.home, 3, "--home") if args.home else None, signing=signing)
+                       home=_floats(args.home, 3, "--home") if args.home else None, signing=signing,
+                       gimbal=gimbal)
     return main(config, ready_file=args.ready_file)
+
+
+def _gimbal_config(args: argparse.Namespace):
+    """--gimbal [--gimbal-pitch DEG] as the simulator's GimbalConfig, None without --gimbal."""
+    from sim_bridge.gimbal import GimbalConfig
+
+    if not args.gimbal:
+        if args.gimbal_pitch is not None:
+            raise CommandError("--gimbal-pitch needs --gimbal")
+        return None
+    try:
+        return GimbalConfig() if args.gimbal_pitch is None else GimbalConfig(pitch_deg=args.gimbal_pitch)
+    except ValueError as exc:
+        raise CommandError(f"--gimbal-pitch: {exc}") from None
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
