@@ -35,7 +35,9 @@ def read_metrics(path):
 
 @pytest.mark.slow
 def test_total_loss_falls_on_synthetic_sequences(tmp_path):
-    torch.set_num_threads(2)
+    # the suite's torch threads (conftest): forcing two here left every later test in this
+    # process with two OpenMP threads spinning beside the other worker, and a 6-step resume test
+    # that takes seconds ran for more than ten minutes
     cfg = tiny_config(tmp_path, steps=40, batch=8, lr=2e-3)
     Trainer(cfg).fit()
     losses = [row["loss"] for row in read_metrics(tmp_path / "metrics.csv")]
