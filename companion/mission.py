@@ -195,6 +195,13 @@ class Mission:
         except (LinkError, LockstepError) as exc:
             self.event("link_error", str(exc))
             self.end_state = f"failed in {self.phase}: {exc}"
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (the CLI raises it): hold, then let it end the program
+            self.event("interrupted", f"interrupted in {self.phase}")
+            self.stop.set()
+            if self.phase in ("follow", "acquire", "takeoff"):
+                self._finish(HOLD, "interrupted")
+            self.end_state = f"interrupted in {self.phase} (Hold)"
+            raise
         except Exception as exc:  # a bug or bad input must not leave the vehicle in the follow mode
             log.exception("mission failed in %s", self.phase)
             self.event("internal_error", f"{type(exc).__name__}: {exc}")
