@@ -40,6 +40,8 @@ import threading
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from pymavlink.quaternion import QuaternionBase
+
 log = logging.getLogger(__name__)
 
 # GIMBAL_DEVICE_FLAGS (common.xml)
@@ -86,21 +88,14 @@ class GimbalAttitude:
 
 def euler_from_quaternion(q) -> tuple[float, float, float]:
     """(roll, pitch, yaw) of a unit quaternion (w, x, y, z), ZYX Euler angles as MAVLink's
-    ATTITUDE and ATTITUDE_QUATERNION relate them."""
-    w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - x * z))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    ATTITUDE and ATTITUDE_QUATERNION relate them (pymavlink's conversion)."""
+    roll, pitch, yaw = QuaternionBase([float(v) for v in q]).euler
+    return float(roll), float(pitch), float(yaw)
 
 
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """The unit quaternion (w, x, y, z) of ZYX Euler angles: the inverse of `euler_from_quaternion`."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy)
+    return tuple(float(v) for v in QuaternionBase([roll, pitch, yaw]).q)  # type: ignore[return-value]
 
 
 def yaw_frame_of(flags: int) -> str | None:

@@ -25,6 +25,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.quaternion import QuaternionBase
 
 # GIMBAL_DEVICE_FLAGS / GIMBAL_MANAGER_FLAGS (the first 16 bits are the same)
 ROLL_LOCK, PITCH_LOCK, YAW_LOCK = 4, 8, 16
@@ -38,19 +39,13 @@ def wrap_pi(angle: float) -> float:
 
 
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of ZYX Euler angles, as MAVLink's ATTITUDE_QUATERNION relates them."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy)
+    """(w, x, y, z) of ZYX Euler angles, as MAVLink's ATTITUDE_QUATERNION relates them (pymavlink's)."""
+    return tuple(float(v) for v in QuaternionBase([roll, pitch, yaw]).q)  # type: ignore[return-value]
 
 
 def euler_from_quaternion(q) -> tuple[float, float, float]:
-    w, x, y, z = (float(v) for v in q)
-    return (math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
-            math.asin(max(-1.0, min(1.0, 2.0 * (w * y - x * z)))),
-            math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+    roll, pitch, yaw = QuaternionBase([float(v) for v in q]).euler
+    return float(roll), float(pitch), float(yaw)
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 from companion.mavlink_signing import SigningConfig, enable_signing  # noqa: E402
 
 from .autopilot import ArduCopter, Behaviour, decode_setpoint, make_personality  # noqa: E402
-from .gimbal import MAV_MOUNT_MODE_MAVLINK_TARGETING, GimbalConfig, SimGimbal  # noqa: E402
+from .gimbal import MAV_MOUNT_MODE_MAVLINK_TARGETING, GimbalConfig, SimGimbal, quaternion_from_euler  # noqa: E402
 from .physics import Multicopter, VehicleLimits  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -632,11 +632,7 @@ class VehicleSimulator:
 
     def _send_attitude_quaternion(self, link: Link) -> None:
         s = self.vehicle.state
-        cr, sr = math.cos(s.roll / 2), math.sin(s.roll / 2)
-        cp, sp = math.cos(s.pitch / 2), math.sin(s.pitch / 2)
-        cy, sy = math.cos(s.yaw / 2), math.sin(s.yaw / 2)
-        q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-             cr * cp * sy - sr * sp * cy)
+        q = quaternion_from_euler(s.roll, s.pitch, s.yaw)
         link.conn.mav.attitude_quaternion_send(self.time_boot_ms, *q, s.roll_rate, s.pitch_rate, s.yaw_rate)
 
     def _send_gimbal_status(self, link: Link) -> None:
