@@ -253,13 +253,17 @@ class LockstepClock:
         # an unanswered request is sent again: a UDP client's first datagrams go nowhere until it
         # has heard from the simulator, and the simulator keeps the largest allowance it has seen
         deadline = time.monotonic() + self.wall_timeout_s
+        # every unanswered endpoint again, not only the one waited on: a simulator that starts time
+        # only when all its lockstep links have joined answers none until the last one has
         reached = []
         for endpoint in self.endpoints:
             while (marker := endpoint.lockstep_marker(target_ms, 0.2)) < target_ms:
                 if time.monotonic() > deadline:
                     raise LockstepError(f"no answer from the simulator to the lockstep step to {target_ms} ms "
                                         f"within {self.wall_timeout_s:.0f} s ({type(endpoint).__name__})")
-                endpoint.lockstep_request(target_ms)
+                for other in self.endpoints:
+                    if other.lockstep_marker(target_ms, 0.0) < target_ms:
+                        other.lockstep_request(target_ms)
             reached.append(marker)
         # the simulator may be ahead (a companion joining a lockstep simulator late): follow its time
         self._now_ms = min(reached)

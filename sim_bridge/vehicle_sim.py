@@ -99,6 +99,11 @@ class SimConfig:
     # good (a companion that exited, its camera link still counted) would hold simulated time for
     # ever; long enough that a slow first frame (a compiled model's warm-up) never trips it
     lockstep_silence_s: float = 60.0
+    # simulated time starts only once this many links have joined lockstep. A companion with two
+    # lockstep links (vehicle and camera) joins with the one that first hears the simulator; had
+    # time started with that one, the other's stream requests would land a step later on some
+    # runs and shift its telemetry, so the same seed would fly differently on a busy machine
+    lockstep_clients: int = 1
     setpoint_log: str | None = None  # a JSON line appended for every velocity setpoint received (what the vehicle got)
     signing: SigningConfig | None = None  # MAVLink 2 signing on every link: unsigned packets are dropped
     gimbal: GimbalConfig | None = None  # a stabilised camera gimbal that reports its attitude; None: none
@@ -158,6 +163,9 @@ class VehicleSimulator:
                       for u in config.resolved_urls()]
         self._setpoint_log = open(config.setpoint_log, "a") if config.setpoint_log else None
         self.running = False
+        if config.lockstep_clients < 1:
+            raise ValueError(f"lockstep_clients must be at least 1, got {config.lockstep_clients}")
+        self._lockstep_started = False  # lockstep: set once lockstep_clients links have joined
         self._last_heartbeat = -math.inf
         self._events_seen = 0
         self.battery_pct = 100.0  # the embedded battery model: see _drain_battery
@@ -272,6 +280,10 @@ class VehicleSimulator:
 
     def _lockstep_may_step(self) -> bool:
         links = self._lockstep_links()
+        if not self._lockstep_started:
+            if len(links) < self.cfg.lockstep_clients:
+                return False  # the others have not heard us yet: time waits for all of them
+            self._lockstep_started = True
         return bool(links) and self.now_ms < min(link.lockstep_allowed_ms for link in links)
 
     def _lockstep_answer(self) -> None:
@@ -284,10 +296,13 @@ class VehicleSimulator:
     def _lockstep_idle(self) -> None:
         """Nothing may move: answer what can be answered, and wait for a client's next message."""
         self._lockstep_answer()
-        if not self._lockstep_links() and time.monotonic() - getattr(self, "_discovery_sent", -math.inf) > 0.5:
+        joined = self._lockstep_links()
+        if (not joined or not self._lockstep_started) \
+                and time.monotonic() - getattr(self, "_discovery_sent", -math.inf) > 0.5:
             self._discovery_sent = time.monotonic()  # UDP clients learn our address from this
             for link in self.links:
-                self._safe_send(link, self._send_heartbeat)
+                if link not in joined:
+                    self._safe_send(link, self._send_heartbeat)
         if time.monotonic() - getattr(self, "_idle_logged", -math.inf) > 2.0:
             self._idle_logged = time.monotonic()
             log.debug("lockstep: waiting at t=%d ms; allowed %s, answered %s", self.now_ms,

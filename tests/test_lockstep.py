@@ -152,6 +152,31 @@ def test_a_lockstep_client_that_left_no_longer_holds_simulated_time(tmp_path):
     assert "simulated time no longer waits for it" in log_path.read_text()
 
 
+def test_simulated_time_starts_only_when_every_lockstep_client_has_joined(tmp_path):
+    """With --lockstep-clients 2 a client that joins first gets no step until the second joins (a
+    companion's camera link that heard the simulator late would otherwise join a step later on
+    some runs, and ask for its telemetry then: the same seed flew differently on a busy machine)."""
+    sim_urls, urls = loopback_links("px4", 2)
+    with simulator("px4", sim_urls[0], tmp_path / "sim.log", "--lockstep", "--lockstep-clients", "2",
+                   "--mavlink", sim_urls[1]):
+        first, second = Client(urls[0]), Client(urls[1])
+        first.wait_heartbeat()  # the discovery heartbeat: the first client can now send
+        first.conn.mav.system_time_send(0, 100)
+        end = time.monotonic() + 1.5  # long enough for many steps, were time moving
+        while time.monotonic() < end:
+            msg = first.conn.recv_match(type=["SYSTEM_TIME", "ATTITUDE"], blocking=True, timeout=0.2)
+            assert msg is None or msg.get_type() == "SYSTEM_TIME" and msg.time_boot_ms == 0 \
+                or msg.get_type() == "ATTITUDE" and msg.time_boot_ms == 0, \
+                f"time moved with one of two lockstep clients: {msg}"
+            first.conn.mav.system_time_send(0, 100)
+        second.wait_heartbeat()
+        assert _step(second, 100) == 100
+        second.conn.mav.system_time_send(0, 200)  # both allow the next step: both see it close
+        assert _step(first, 200) == 200 and _step(second, 200) == 200
+        first.close()
+        second.close()
+
+
 def _fly(tmp_path, name: str, *args: str) -> tuple[dict, object]:
     report, flight = tmp_path / f"{name}.json", tmp_path / f"{name}.mcap"
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--sim", "--lockstep", *args,

@@ -114,7 +114,8 @@ def fly_with_fault(workdir: Path, fault: Callable[[FaultContext], None] | None =
     setpoint_log.unlink(missing_ok=True)
     sim_log = workdir / "sim.log"
     extra = ["--boot-time", str(BOOT_S[autopilot]), "--setpoint-log", str(setpoint_log)]
-    extra += ["--lockstep"] if lockstep else []
+    # in lockstep, time starts once the vehicle's and the camera's links have both joined
+    extra += ["--lockstep", "--lockstep-clients", "2"] if lockstep else []
     for url in sim_urls[1:]:
         extra += ["--mavlink", url]
     proxy = None

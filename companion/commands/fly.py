@@ -147,8 +147,8 @@ def _start_simulator(args: argparse.Namespace) -> tuple[subprocess.Popen, str, s
     # the API link, the camera's, and with MAVSDK the ground-station protocol's own
     sim_urls, client_urls = loopback_links(args.autopilot, 3 if args.link == "mavsdk" else 2)
     extra = ["--seed", str(args.seed)]
-    if args.lockstep:
-        extra += ["--lockstep"]
+    if args.lockstep:  # time starts when both lockstep links (the vehicle's, the camera's) have joined
+        extra += ["--lockstep", "--lockstep-clients", "2"]
     if args.signing_key is not None:  # the file, not the key: a command line is visible to every user
         extra += [SIGNING_OPTION, str(Path(args.signing_key).resolve())]
     if args.sim_boot_time is not None:

@@ -39,6 +39,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lockstep-timeout", type=float, default=60.0, metavar="SECONDS",
                    help="with --lockstep: a client silent this many wall seconds is no longer waited for (one "
                         "that left must not hold simulated time for ever); its next allowance takes it back")
+    p.add_argument("--lockstep-clients", type=int, default=1, metavar="N",
+                   help="with --lockstep: simulated time starts once N links have sent their first allowance "
+                        "(2 for a statrack fly --lockstep with a camera link: its vehicle and camera links), so "
+                        "that a link which hears the simulator late joins at the same simulated time on every run")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--boot-time", type=float,
                    help=f"simulated seconds until armable (default {describe_boot_times()})")
@@ -80,12 +84,15 @@ def run(args: argparse.Namespace) -> int:
     gimbal = _gimbal_config(args)
     if not args.lockstep_timeout > 0:
         raise CommandError(f"--lockstep-timeout must be a positive number of seconds, got {args.lockstep_timeout:g}")
+    if args.lockstep_clients < 1:
+        raise CommandError(f"--lockstep-clients must be at least 1, got {args.lockstep_clients}")
     for url in args.mavlink or []:
         if not url.startswith(("udpout:", "udpin:", "tcpin:", "tcp:", "udp:")):
             raise CommandError(f"unsupported MAVLink URL {url!r}; use udpout:HOST:PORT, udpin:HOST:PORT or "
                                "tcpin:HOST:PORT")
     config = SimConfig(autopilot=args.autopilot, urls=args.mavlink or [], speed=args.speed, seed=args.seed,
                        lockstep=args.lockstep, lockstep_silence_s=args.lockstep_timeout,
+                       lockstep_clients=args.lockstep_clients,
                        setpoint_log=args.setpoint_log,
                        boot_time_s=args.boot_time, wind_ned=_floats(args.wind, 3, "--wind"),
                        home=_floats(args.home, 3, "--home") if args.home else None, signing=signing,
