@@ -35,7 +35,9 @@ def test_weights_are_on_the_grid_inside_and_restored_after_with_gradients():
 def test_fine_tune_on_the_grid_exports_a_grid_model(tmp_path):
     torch.manual_seed(0)
     start = build_model("statrack_tiny")
-    save_checkpoint(tmp_path / "start.pt", start, {"steps": 7, "commit": "abc"})
+    grandparent = {"path": "stage0.pt", "steps": 3, "commit": "000"}
+    save_checkpoint(tmp_path / "start.pt", start, {"steps": 7, "commit": "abc", "seed": 5,
+                                                    "train_config": {"seed": 5}, "initialised_from": grandparent})
     cfg = tiny_config(tmp_path / "run", steps=3)
     cfg = dataclasses.replace(cfg, init_from=str(tmp_path / "start.pt"),
                               optim=dataclasses.replace(cfg.optim, weight_grid=True))
@@ -47,6 +49,9 @@ def test_fine_tune_on_the_grid_exports_a_grid_model(tmp_path):
     assert is_on_grid(model, 4)
     assert meta["weight_grid"] is True
     assert meta["initialised_from"]["steps"] == 7 and meta["initialised_from"]["commit"] == "abc"
+    # the whole chain of stages, each with its recipe: every stage can be traced and rerun
+    assert meta["initialised_from"]["train_config"] == {"seed": 5} and meta["initialised_from"]["seed"] == 5
+    assert meta["initialised_from"]["initialised_from"] == grandparent
     resumable = read_checkpoint(tmp_path / "run" / "last.pt")
     latent = build_model("statrack_tiny")
     latent.load_state_dict(resumable["state_dict"])

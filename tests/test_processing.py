@@ -68,3 +68,76 @@ def test_target_outside_the_search_crop_is_rejected():
     box = np.array([100.0, 80.0, 20.0, 20.0])
     results = [processing([frame, frame], [box, box], frame, box, np.random.default_rng(s)) for s in range(20)]
     assert any(r is None for r in results)
+
+
+def _sharpness(image: np.ndarray) -> float:
+    import cv2
+
+    return float(cv2.Laplacian(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), cv2.CV_64F).var())
+
+
+def test_motion_blur_softens_and_jpeg_compresses_without_moving_the_box():
+    from training.degrade import jpeg, motion_blur
+
+    rng = np.random.default_rng(11)
+    crop = rng.integers(0, 256, size=(128, 128, 3), dtype=np.uint8)
+    blurred = motion_blur(crop, rng, 9)
+    assert blurred.shape == crop.shape and blurred.dtype == np.uint8
+    assert _sharpness(blurred) < 0.5 * _sharpness(crop)
+    assert abs(float(blurred.mean()) - float(crop.mean())) < 2.0  # a normalised kernel keeps brightness
+    squeezed = jpeg(crop, rng, (30, 30))
+    assert squeezed.shape == crop.shape and np.abs(squeezed.astype(int) - crop).mean() > 5
+    assert abs(float(squeezed.mean()) - float(crop.mean())) < 3.0
+    # through Processing: both on, the box is the plain sample's and the pixels are not
+    rng_frame = np.random.default_rng(12)
+    frame = _frame(rng_frame)
+    box = np.array([100.0, 80.0, 40.0, 40.0])
+    plain = Processing(PLAIN, 64, 128)([frame, frame], [box, box], frame, box, np.random.default_rng(3))
+    cfg = dataclasses.replace(PLAIN, motion_blur_prob=1.0, jpeg_prob=1.0)
+    degraded = Processing(cfg, 64, 128)([frame, frame], [box, box], frame, box, np.random.default_rng(3))
+    assert np.allclose(degraded["search_box"].numpy(), plain["search_box"].numpy())
+    assert not np.allclose(degraded["search"].numpy(), plain["search"].numpy())
+
+
+def test_rotation_turns_the_crop_and_grows_the_box_around_the_turned_target():
+    from training.degrade import rotate
+
+    crop = np.zeros((128, 128, 3), dtype=np.uint8)
+    crop[48:80, 32:96] = 255  # a 64 x 32 bright bar at the centre
+    box = np.array([0.25, 0.375, 0.5, 0.25])
+    turned, moved = rotate(crop, box, np.random.default_rng(4), 20.0)
+    x, y, w, h = moved
+    assert w * h > box[2] * box[3] * 1.05  # the box of a turned bar is larger than the bar's
+    assert abs(x + w / 2 - 0.5) < 0.01 and abs(y + h / 2 - 0.5) < 0.01  # turned about the centre
+    lit = np.argwhere(turned[..., 0] > 128)
+    (r0, c0), (r1, c1) = lit.min(axis=0), lit.max(axis=0)
+    assert abs(c0 / 128 - x) < 0.03 and abs((c1 + 1) / 128 - (x + w)) < 0.03  # the box holds the turned bar
+    assert abs(r0 / 128 - y) < 0.03 and abs((r1 + 1) / 128 - (y + h)) < 0.03
+    unturned, same = rotate(crop, box, np.random.default_rng(4), 0.0)
+    assert np.array_equal(unturned, crop) and np.allclose(same, box)
+
+
+def test_degradations_that_are_off_draw_nothing():
+    """A recipe without the degradations samples exactly what it did before they existed: the
+    figures are those of the processing before training/degrade.py, five samples in a row."""
+    frame = _frame(np.random.default_rng(13))
+    box = np.array([100.0, 80.0, 40.0, 40.0])
+    cfg = dataclasses.replace(PLAIN, search_center_jitter=1.0, search_scale_jitter=0.3, brightness_jitter=0.3,
+                              grayscale_prob=0.3, image_flip_prob=0.5)
+    rng = np.random.default_rng(9)
+    sums = [round(float(Processing(cfg, 64, 128)([frame, frame], [box, box], frame, box, rng)["search"].double().sum()), 3)
+            for _ in range(5)]
+    assert sums == [9524.284, 7976.092, 9133.013, -18420.025, 29790.051]
+    assert rng.uniform() == 0.21957669144976344
+    rng = np.random.default_rng(9)
+    Processing(dataclasses.replace(cfg, jpeg_prob=0.5), 64, 128)([frame, frame], [box, box], frame, box, rng)
+    Processing(cfg, 64, 128)([frame, frame], [box, box], frame, box, rng)
+    assert round(float(Processing(cfg, 64, 128)([frame, frame], [box, box], frame, box, rng)["search"].double().sum()),
+                 3) != 9133.013  # turned on, it draws
+
+
+def test_bad_degradation_settings_are_refused():
+    with pytest.raises(ValueError, match="jpeg_quality"):
+        DataConfig(jpeg_quality=(0, 90))
+    with pytest.raises(ValueError, match="motion_blur_prob"):
+        DataConfig(motion_blur_prob=1.5)

@@ -57,7 +57,27 @@ class DataConfig:
     joint_flip_prob: float = 0.5
     image_flip_prob: float = 0.5
     brightness_jitter: float = 0.2
+    # camera degradations (training/degrade.py), each drawn once per crop set (templates, search);
+    # all off by default, and off they draw nothing, so older recipes sample as they did
+    motion_blur_prob: float = 0.0
+    motion_blur_max_px: int = 7
+    jpeg_prob: float = 0.0
+    jpeg_quality: tuple[int, int] = (30, 90)
+    search_rotation_prob: float = 0.0
+    search_rotation_deg: float = 8.0
     num_workers: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("grayscale_prob", "joint_flip_prob", "image_flip_prob", "motion_blur_prob", "jpeg_prob",
+                     "search_rotation_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be a probability between 0 and 1, got {getattr(self, name)!r}")
+        if self.motion_blur_max_px < 3:
+            raise ValueError(f"motion_blur_max_px must be at least 3, got {self.motion_blur_max_px}")
+        if len(self.jpeg_quality) != 2 or not all(1 <= q <= 100 for q in self.jpeg_quality):
+            raise ValueError(f"jpeg_quality must be two qualities between 1 and 100, got {self.jpeg_quality!r}")
+        if not 0.0 <= self.search_rotation_deg <= 45.0:
+            raise ValueError(f"search_rotation_deg must be between 0 and 45, got {self.search_rotation_deg!r}")
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """Turning sampled frames into network inputs and targets (OSTrack/STARK processing).
 
 jitter -> square crop (tracker.crops, the same crop the runtime uses) -> joint grayscale and
-flip -> per-set brightness and flip -> ImageNet normalisation; targets are the search box
+flip -> per-set flip, search rotation, motion blur and JPEG (training/degrade.py, off unless
+configured) and brightness -> ImageNet normalisation; targets are the search box
 normalised to the crop and the CenterNet Gaussian heatmap on the stride-16 grid.
 """
 
@@ -17,6 +18,7 @@ from tracker.crops import crop, crop_window
 from tracker.runtime import IMAGENET_MEAN, IMAGENET_STD
 
 from .config import DataConfig
+from .degrade import jpeg, motion_blur, rotate
 
 
 def jitter_box(box: np.ndarray, rng: np.random.Generator, center_jitter: float, scale_jitter: float) -> np.ndarray:
@@ -115,6 +117,9 @@ class Processing:
             out_templates = [c[:, ::-1].copy() for c in out_templates]
         if rng.uniform() < cfg.image_flip_prob:
             out_search, search_norm = _flip(out_search, search_norm)
+        if cfg.search_rotation_prob > 0 and rng.uniform() < cfg.search_rotation_prob:
+            out_search, search_norm = rotate(out_search, search_norm, rng, cfg.search_rotation_deg)
+        out_templates, out_search = self._degrade(out_templates, rng), self._degrade([out_search], rng)[0]
         b = cfg.brightness_jitter
 
         def bright(image: np.ndarray) -> np.ndarray:
@@ -132,6 +137,15 @@ class Processing:
             "search_box": torch.tensor(search_norm, dtype=torch.float32),
             "heatmap": torch.from_numpy(gaussian_heatmap(search_norm, feat)),
         }
+
+    def _degrade(self, crops: list[np.ndarray], rng: np.random.Generator) -> list[np.ndarray]:
+        """One crop set through the camera degradations that the configuration turns on."""
+        cfg = self.cfg
+        if cfg.motion_blur_prob > 0 and rng.uniform() < cfg.motion_blur_prob:
+            crops = [motion_blur(c, rng, cfg.motion_blur_max_px) for c in crops]
+        if cfg.jpeg_prob > 0 and rng.uniform() < cfg.jpeg_prob:
+            crops = [jpeg(c, rng, cfg.jpeg_quality) for c in crops]
+        return crops
 
     def _usable(self, window, frame_shape: tuple[int, ...], norm: np.ndarray) -> bool:
         """Reject a search crop whose target centre falls outside it, or that is all padding at stride 16."""

@@ -183,8 +183,12 @@ class Trainer:
         """Weights (and BatchNorm statistics) of a checkpoint of the same model config."""
         initial, meta = load_checkpoint(path, expect=self.model_config)
         self.model.load_state_dict(initial.state_dict())
+        # the parent's own recipe and parent, so that a chain of stages can be retraced (and each
+        # stage rerun with `statrack train`) from the last checkpoint alone
         self.init_meta = {"path": path, "steps": meta.get("steps"), "commit": meta.get("commit"),
-                          "data": meta.get("data")}
+                          "data": meta.get("data"), "seed": meta.get("seed"),
+                          "train_config": meta.get("train_config"),
+                          "initialised_from": meta.get("initialised_from")}
         log.info("initialised from %s (%s steps, commit %s)", path, meta.get("steps"), meta.get("commit"))
 
     def _lr_factor(self, step: int) -> float:
