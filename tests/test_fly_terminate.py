@@ -1,6 +1,8 @@
 """SIGTERM during a flight (a service manager stopping the companion, `kill`): the vehicle is told
-to hold, the program exits with 143, and the simulator it started does not outlive it."""
+to hold, the report of what was flown is written, the program exits with 143, and the simulator
+it started does not outlive it."""
 
+import json
 import queue
 import signal
 import subprocess
@@ -66,4 +68,8 @@ def test_sigterm_in_the_follow_holds_and_stops_the_simulator(tmp_path):
     while any(_alive(pid) for pid in simulators) and time.monotonic() < end:
         time.sleep(0.1)
     assert not any(_alive(pid) for pid in simulators), "the simulator outlived statrack fly"
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["end_state"] == "interrupted in follow (Hold)", report["end_state"]
+    assert report["mission_time_s"] > 0 and report["simulated"]
+    assert any(e.get("kind") == "interrupted" for e in report["safety_events"]), report["safety_events"]
     assert "Traceback" not in text, text[-3000:]

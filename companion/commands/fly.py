@@ -394,6 +394,7 @@ def run(args: argparse.Namespace) -> int:
                         ready_timeout_s=180.0)
     sim_proc = None
     source = link = recorder = tap = mission = observer = gcs_link = None
+    interrupted: KeyboardInterrupt | None = None
     gcs_url = args.gcs
     world_cfg = None
     recording_stats = None
@@ -470,6 +471,9 @@ def run(args: argparse.Namespace) -> int:
         wall_start = time.monotonic()
         try:
             report = mission.run()
+        except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the mission has held; its report is still
+            interrupted = exc             # written below, then the program ends as interrupted (130 / 143)
+            report = mission.report()
         finally:
             if status is not None:
                 status.stop()
@@ -527,6 +531,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(report['safety_events'])} safety events; report: {out}")
     for name, path in outputs.items():
         print(f"{name}: {path}")
+    if interrupted is not None:
+        raise interrupted
     return 0 if not report["end_state"].startswith("failed") else 1
 
 
