@@ -32,6 +32,7 @@ import math
 import os
 import select
 import signal
+import socket
 import struct
 import time
 from dataclasses import dataclass, field
@@ -138,6 +139,21 @@ class Link:
         else:
             self.intervals[msg_id] = interval_s
         self.next_due.pop(msg_id, None)
+
+
+def _ack_at_once(conn: Any) -> None:
+    """Acknowledge what a TCP client sent without the kernel's delayed ACK (Linux TCP_QUICKACK,
+    which lasts until the next receive, hence once per message). A client that sends small packets
+    with Nagle's algorithm on (MAVSDK's TCP connection) holds each one until the previous is
+    acknowledged; with the ACK delayed up to 40 ms, a lockstep ArduPilot flight through MAVSDK ran
+    at about real time (a 20 s follow in 25 s of wall time) instead of in 3 s."""
+    port = getattr(conn, "port", None)
+    if port is None or not hasattr(socket, "TCP_QUICKACK") or getattr(port, "type", None) != socket.SOCK_STREAM:
+        return
+    try:
+        port.setsockopt(socket.IPPROTO_TCP, socket.TCP_QUICKACK, 1)
+    except OSError:  # closed meanwhile: the next receive says so
+        pass
 
 
 class VehicleSimulator:
@@ -365,6 +381,7 @@ class VehicleSimulator:
                     break
                 if msg is None:
                     break
+                _ack_at_once(link.conn)
                 link.last_heard_wall = time.monotonic()
                 if msg.get_type() == "BAD_DATA":
                     link.bad_packets += 1
