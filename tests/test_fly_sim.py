@@ -13,6 +13,7 @@ is marked `realtime`.
 
 import math
 
+import numpy as np
 import pytest
 
 from companion.clock import LockstepClock, MonotonicClock
@@ -52,7 +53,8 @@ def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, faul
         end_action="hold", world_kw=None, link_cls=PymavlinkLink, lockstep=True, ground_station=False):
     # companion, camera bridge, ground station, and the companion's own ground-station connection
     sim_urls, urls = loopback_links(autopilot, 4)
-    extra = ["--boot-time", str(BOOT[autopilot])] + (["--lockstep"] if lockstep else [])
+    # in lockstep time starts once both lockstep links (the vehicle's, the camera's) have joined
+    extra = ["--boot-time", str(BOOT[autopilot])] + (["--lockstep", "--lockstep-clients", "2"] if lockstep else [])
     for url in sim_urls[1:]:
         extra += ["--mavlink", url]
     clock = LockstepClock(step_ms=10, latency_s=0.005) if lockstep else MonotonicClock()
@@ -99,6 +101,7 @@ def fly(tmp_path, autopilot="px4", seconds=15.0, tracker=None, safety=None, faul
                     result["mode_after"] = wait_sim(clock, lambda: gcs.latest("HEARTBEAT"), 5.0, "autopilot heartbeat")
             if fault and "after" in fault.__dict__:
                 fault.after(gcs=gcs, link=link)
+            result["telemetry_times"] = link.history.times()
         finally:
             gcs.close()
             if gcs_link is not None and gcs_link is not link:
@@ -133,10 +136,16 @@ def test_truth_tracker_follows_in_ardupilot(tmp_path):
 def test_truth_tracker_follows_through_mavsdk(tmp_path, autopilot):
     from companion.vehicle.mavsdk_link import MavsdkLink
 
-    r = fly(tmp_path, autopilot, seconds=20.0, link_cls=MavsdkLink)["report"]
+    result = fly(tmp_path, autopilot, seconds=20.0, link_cls=MavsdkLink)
+    r = result["report"]
     assert r["end_state"] == "hold", r
     assert r["in_view_fraction"] >= 0.95 and r["distance_error_m"]["rms"] < 2.5, r
     assert r["setpoint_rate_hz"] >= 19.0
+    # telemetry taken in at 50 Hz of simulated time: polled on the wall clock it was a few Hz of a
+    # lockstep flight running several times faster than real time, and the follow lagged (distance
+    # RMS 1.70 m against pymavlink's 1.37 m over the 120 s demo mission)
+    gaps = np.diff(result["telemetry_times"])
+    assert len(gaps) > 100 and float(np.median(gaps)) <= 0.021, np.percentile(gaps, [50, 90])
 
 
 @pytest.fixture

@@ -97,6 +97,11 @@ class PoseHistory:
         with self._lock:
             self._samples.append((t, roll, pitch, yaw, np.asarray(position_ned, dtype=float).copy()))
 
+    def times(self) -> list[float]:
+        """The kept samples' times, oldest first: how often telemetry was taken in."""
+        with self._lock:
+            return [sample[0] for sample in self._samples]
+
     def at(self, t: float) -> tuple[float, float, float, np.ndarray] | None:
         import math
 

@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from ..clock import LockstepClock, MonotonicClock
+from ..clock import LockstepClock, LockstepError, MonotonicClock
 from .base import (LinkError, PoseHistory, VehicleState, arm_when_ready, battery_percent, state_at,
                    wait_for_altitude)
 from .urls import parse_mavlink_url
@@ -109,8 +109,9 @@ class MavsdkLink:
             self._text_handle = self.telemetry.subscribe_status_text(self._on_status_text)
         except Exception as exc:  # only the reasons of refusals are lost without it
             log.warning("MAVSDK status text subscription failed: %s", exc)
-        self._thread = threading.Thread(target=self._poll, name="mavsdk-telemetry", daemon=True)
-        self._thread.start()
+        # in lockstep the poller takes part in simulated time: on the wall clock its 50 Hz would be a
+        # few Hz of a simulation that runs ten times faster, and the follow would steer on old positions
+        self._thread = self.clock.start_thread(self._poll, "mavsdk-telemetry")
         end = self.clock.now() + timeout
         while self.clock.now() < end:
             if self.snapshot().last_heartbeat is not None:
@@ -181,7 +182,8 @@ class MavsdkLink:
                 battery = self._battery_percent()
             except Exception as exc:  # a broken link must not kill the poller
                 log.debug("MAVSDK telemetry poll failed: %s", exc)
-                time.sleep(self.poll_period)
+                if not self._wait_poll_period():
+                    return
                 continue
             now = self.clock.now()
             with self._lock:
@@ -203,7 +205,16 @@ class MavsdkLink:
                 st.prearm_ok = bool(health.is_armable and health.is_local_position_ok)
                 st.battery_pct = battery
                 self.history.add(now, st.roll, st.pitch, st.yaw, st.position_ned)
-            time.sleep(self.poll_period)
+            if not self._wait_poll_period():
+                return
+
+    def _wait_poll_period(self) -> bool:
+        """Wait one poll period on the link's clock; False when the simulator's lockstep has ended."""
+        try:
+            self.clock.sleep(self.poll_period)
+        except LockstepError:
+            return False
+        return True
 
     def _battery_percent(self) -> float | None:
         """MAVSDK's remaining charge (0-100 in MAVSDK 2 and later), None where there is none."""
