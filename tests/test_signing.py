@@ -394,4 +394,5 @@ def test_a_signed_lockstep_flight(tmp_path):
     r = json.loads(report.read_text())
     assert r["end_state"] == "hold" and r["frames"] >= 4 * 20 and r["setpoints_sent"] > 0, r
     assert "rejected" not in proc.stderr, proc.stderr[-3000:]
+    assert r["signing"] == {"rejected": {}, "rejected_total": 0, "accepted_unsigned": 0}, r["signing"]
     assert "holds a passphrase" in proc.stderr

@@ -499,6 +499,8 @@ def run(args: argparse.Namespace) -> int:
                   simulated=simulated, seed=args.seed, torch_threads=threads, lockstep=bool(args.lockstep),
                   sim_latency_ms=lockstep_latency_ms(args) if args.lockstep else None,
                   wall_time_s=round(wall_s, 3), mission_time_s=round(mission.t(), 3), dry_run=bool(args.dry_run))
+    guard = getattr(link, "signing", None)  # the pymavlink link's signature guard (--signing-key)
+    report["signing"] = guard.counts() if guard is not None else None
     if args.dry_run:  # what the counts mean here: computed, kept back
         report["setpoints_on_the_wire"] = 0
     outputs = {}

@@ -170,6 +170,12 @@ class SignatureGuard:
                         sum(self._unreported.values()), counts, name, total)
         self._unreported = dict.fromkeys(REASONS, 0)
 
+    def counts(self) -> dict:
+        """What the guard let through and turned away, for a run's report."""
+        with self._lock:
+            return {"rejected": {k: v for k, v in self.rejected.items() if v},
+                    "rejected_total": sum(self.rejected.values()), "accepted_unsigned": self.accepted_unsigned}
+
     def log_summary(self) -> None:
         """One line with every rejection, for the end of a run (nothing when there were none)."""
         with self._lock:
