@@ -68,6 +68,11 @@ class RecordingError(StatrackError, RuntimeError):
     """A recording that cannot be written or read; the message names the file and the problem."""
 
 
+# on a simulated clock, how long (wall seconds) a frame waits for the backlog before it is dropped
+# after all: a writer stuck on a dead disk must not hold the flight for ever
+ROOM_WAIT_S = 10.0
+
+
 @dataclass(frozen=True)
 class RecordingConfig:
     """How a run is recorded. image_format png is lossless: a replay that reruns the tracker then
@@ -128,12 +133,16 @@ def _plain(value: Any) -> Any:
 
 
 class Recorder:
-    """Writes one run to `path`. All methods are thread-safe and never block on the disk."""
+    """Writes one run to `path`. All methods are thread-safe and never block on the disk on the
+    wall clock (images beyond the backlog are dropped and counted). On a simulated clock
+    (lockstep) a frame waits for room in the backlog instead: no wall time the waiting costs can
+    reach the flight there, and the recording keeps every frame."""
 
     def __init__(self, path: str | Path, run_config: dict, cfg: RecordingConfig | None = None,
                  clock=None) -> None:
         self.path = Path(path)
         self._now = clock.now if clock is not None else time.monotonic  # the run's clock (simulated in lockstep)
+        self._wait_for_room = bool(getattr(clock, "simulated", False))
         self.cfg = cfg or RecordingConfig()
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -160,6 +169,7 @@ class Recorder:
         self.images_dropped = 0
         self.messages_written = 0
         self._lock = threading.Lock()
+        self._room = threading.Condition(self._lock)  # the writer took an image off the backlog
         self._closed = False
         self._error: str | None = None
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
@@ -180,16 +190,21 @@ class Recorder:
         """`force`: store it whatever the rate limit and backlog (frames a tracker was initialised on)."""
         if self.cfg.image_format == "none":
             return
-        with self._lock:
+        with self._room:
             if not force and self.cfg.image_fps is not None and self._last_image_t is not None \
                     and t - self._last_image_t < 1.0 / self.cfg.image_fps - 1e-6:
                 return
-            if not force and self._pending_images >= self.cfg.max_pending_images:
+            if not force and self._pending_images >= self.cfg.max_pending_images and not (
+                    self._wait_for_room and self._room.wait_for(self._has_room, timeout=ROOM_WAIT_S)):
                 self.images_dropped += 1
                 return
             self._pending_images += 1
             self._last_image_t = t
         self._put(("image", IMAGE, t, (index, image_rgb)))
+
+    def _has_room(self) -> bool:
+        # a writer that has stopped (an error, closing) takes nothing more: do not wait for it
+        return self._pending_images < self.cfg.max_pending_images or self._error is not None or self._closed
 
     def truth(self, index: int, t: float, truth: Any) -> None:
         self._put(("json", TRUTH, t, {"frame_index": index, "capture_time": t,
@@ -231,6 +246,8 @@ class Recorder:
                 except Exception as exc:  # a full disk or a bad frame: stop writing, keep flying
                     self._error = f"{type(exc).__name__}: {exc}"
                     log.error("recording %s stopped: %s", self.path, self._error)
+                    with self._room:  # a frame waiting for room waits no longer
+                        self._room.notify_all()
             if time.monotonic() >= next_flush and self._error is None:
                 next_flush = time.monotonic() + self.cfg.flush_s
                 try:
@@ -244,8 +261,9 @@ class Recorder:
             data = json.dumps(payload, separators=(",", ":")).encode()
         elif kind == "image":
             index, image = payload
-            with self._lock:
+            with self._room:
                 self._pending_images -= 1
+                self._room.notify_all()
             fmt = self.cfg.image_format
             try:
                 encoded = encode_image(image, fmt, self.cfg.jpeg_quality)

@@ -54,6 +54,24 @@ def test_round_trip_keeps_values_bit_for_bit(tmp_path):
     assert back.summary["summary"] == {"end_state": "hold"}
 
 
+def test_on_a_simulated_clock_no_frame_is_dropped_for_a_slow_writer(tmp_path):
+    """In lockstep a frame waits for room in the backlog (no wall time reaches the flight there);
+    on the wall clock a backlog of one drops most frames of a burst (never block the flight)."""
+    frames = [np.random.default_rng(s).integers(0, 256, size=(480, 640, 3), dtype=np.uint8) for s in range(3)]
+    simulated = SimpleNamespace(simulated=True, now=lambda: 0.0)
+    counts = {}
+    for name, clock in (("wall", None), ("simulated", simulated)):
+        rec = Recorder(tmp_path / f"{name}.mcap", RUN, RecordingConfig(image_format="png", max_pending_images=1),
+                       clock=clock)
+        for i in range(60):  # a PNG of 640x480 noise takes milliseconds; enqueueing takes microseconds
+            rec.frame(i, i / 20.0, frames[i % 3])
+        stats = rec.close()
+        counts[name] = (stats["images"], stats["images_dropped"])
+    assert counts["simulated"] == (60, 0), counts
+    assert counts["wall"][1] > 0 and sum(counts["wall"]) == 60, counts
+    assert len(read_recording(tmp_path / "simulated.mcap").images) == 60
+
+
 def test_jpeg_frames_are_smaller_and_close(tmp_path):
     import cv2
 
