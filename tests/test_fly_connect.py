@@ -125,7 +125,7 @@ def test_an_unreachable_autopilot_is_refused(frames):
 
 def test_a_bad_url_is_refused_before_anything_loads(frames):
     _refused(_fly("udpin://0.0.0.0", "--source", str(frames), "--box", "10,10,20,20"), "no port")
-    _refused(_fly("udpin:0.0.0.0:14540", "--source", f"sim:http://x:1"), "unknown MAVLink URL scheme")
+    _refused(_fly("udpin:0.0.0.0:14540", "--source", "sim:http://x:1"), "unknown MAVLink URL scheme")
 
 
 @pytest.mark.slow

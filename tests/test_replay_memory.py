@@ -123,7 +123,7 @@ def test_the_streamed_replay_equals_the_whole_file_replay(flights):
 
 
 def test_resident_memory_does_not_grow_with_the_recording(flights):
-    (short, short_bytes), (long, long_bytes) = flights[1], flights[4]
+    (_, short_bytes), (_, long_bytes) = flights[1], flights[4]
     more_frames_mb = (long_bytes - short_bytes) / 2**20
     assert more_frames_mb > 40  # the long flight stores this much more
     streamed = {m: _replay_in_a_process("stream", path) for m, (path, _) in flights.items()}

@@ -2,7 +2,6 @@
 
 import math
 import socket
-import time
 
 import numpy as np
 

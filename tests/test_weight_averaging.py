@@ -3,7 +3,6 @@ snapshots with BatchNorm statistics recomputed for it, last.pt keeps the trainin
 the running mean, and a resumed run averages exactly as an uninterrupted one."""
 
 import dataclasses
-import shutil
 
 import pytest
 import torch

@@ -30,7 +30,6 @@ import json
 import logging
 import math
 import threading
-import time
 
 import numpy as np
 
