@@ -179,8 +179,9 @@ class VehicleSimulator:
                       for u in config.resolved_urls()]
         self._setpoint_log = open(config.setpoint_log, "a") if config.setpoint_log else None
         self.running = False
-        if config.lockstep_clients < 1:
-            raise ValueError(f"lockstep_clients must be at least 1, got {config.lockstep_clients}")
+        if not 1 <= config.lockstep_clients <= len(self.links):
+            raise ValueError(f"lockstep_clients must be between 1 and the number of links ({len(self.links)}), "
+                             f"got {config.lockstep_clients}")
         self._lockstep_started = False  # lockstep: set once lockstep_clients links have joined
         self._last_heartbeat = -math.inf
         self._events_seen = 0

@@ -177,6 +177,15 @@ def test_simulated_time_starts_only_when_every_lockstep_client_has_joined(tmp_pa
         second.close()
 
 
+@pytest.mark.parametrize("count", ["0", "3"])
+def test_more_lockstep_clients_than_links_is_a_clear_error(count):
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "sim", "--lockstep", "--lockstep-clients", count,
+                           "--mavlink", "udpout:127.0.0.1:9", "--mavlink", "udpout:127.0.0.1:10"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--lockstep-clients must be between 1 and the number of --mavlink links (2)" \
+        in proc.stderr, proc.stderr
+
+
 def _fly(tmp_path, name: str, *args: str) -> tuple[dict, object]:
     report, flight = tmp_path / f"{name}.json", tmp_path / f"{name}.mcap"
     proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "--sim", "--lockstep", *args,

@@ -84,8 +84,10 @@ def run(args: argparse.Namespace) -> int:
     gimbal = _gimbal_config(args)
     if not args.lockstep_timeout > 0:
         raise CommandError(f"--lockstep-timeout must be a positive number of seconds, got {args.lockstep_timeout:g}")
-    if args.lockstep_clients < 1:
-        raise CommandError(f"--lockstep-clients must be at least 1, got {args.lockstep_clients}")
+    links = len(args.mavlink or [None])  # without --mavlink: the personality's one default link
+    if not 1 <= args.lockstep_clients <= links:
+        raise CommandError(f"--lockstep-clients must be between 1 and the number of --mavlink links ({links}), "
+                           f"got {args.lockstep_clients}")
     for url in args.mavlink or []:
         if not url.startswith(("udpout:", "udpin:", "tcpin:", "tcp:", "udp:")):
             raise CommandError(f"unsupported MAVLink URL {url!r}; use udpout:HOST:PORT, udpin:HOST:PORT or "
