@@ -218,6 +218,24 @@ def test_a_lockstep_flight_is_the_same_twice(tmp_path, autopilot):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_a_mavsdk_lockstep_flight_is_close_to_its_rerun(tmp_path, autopilot):
+    """MAVSDK passes telemetry on from its own threads, so a rerun is close, not identical: the same
+    frames, setpoints and outcome, and distances within a millimetre (seen: 0.2 mm apart, three
+    ArduPilot flights at once on two cores)."""
+    args = ("--autopilot", autopilot, "--link", "mavsdk", "--tracker", "truth", "--seconds", "12", "--seed", "4")
+    (r1, _), (r2, _) = _fly(tmp_path, "a", *args), _fly(tmp_path, "b", *args)
+    for r in (r1, r2):
+        assert r["end_state"] == "hold" and r["in_view_fraction"] == 1.0 and r["link"] == "mavsdk", r
+        assert r["frames"] == 12 * 20 + 1
+    for key in ("frames", "frames_not_found", "end_state", "in_view_fraction", "safety_events"):
+        assert r1[key] == r2[key], key
+    assert abs(r1["setpoints_sent"] - r2["setpoints_sent"]) <= 2
+    for key in ("distance_error_m", "height_error_m"):
+        assert r1[key]["n"] == r2[key]["n"] and abs(r1[key]["rms"] - r2[key]["rms"]) < 1e-3, (r1[key], r2[key])
+
+
+@pytest.mark.slow
 def test_a_lockstep_flight_with_the_spiking_model_is_the_same_twice(tmp_path):
     r = _assert_same_flight(tmp_path, "--scenario", "demo", "--tracker", "demo", "--seconds", "8", "--seed", "0",
                             "--sim-latency-ms", "60")
