@@ -9,7 +9,8 @@
 #   OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 nice -n 10 statrack train --config configs/train/demo_real_degraded.yaml
 #   statrack export --checkpoint runs/train/demo_real_degraded/model.pt --grid runs/grid/demo_real_degraded.pt
 #
-# docs/experiments/2026-12-18-degraded-real-stage.md has the decision rule, written before the run.
+# docs/experiments/2026-12-18-degraded-real-stage.md has the decision rule, written before the run,
+# and the result: real split 35.2 / 58.6 against its parent's 41.0 / 66.7 (person9 lost); not picked.
 model: statrack_demo
 seed: 19
 init_from: runs/train/demo_real/model.pt
