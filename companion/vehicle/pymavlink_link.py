@@ -284,17 +284,24 @@ class PymavlinkLink:
         return state_at(self.snapshot(), self.history, t)
 
     # -- commands ----------------------------------------------------------------------------
-    def command(self, command: int, *params: float, timeout: float = 5.0, tries: int = 10) -> int:
+    def command(self, command: int, *params: float, timeout: float = 5.0, tries: int = 10,
+                while_waiting: Callable[[], None] | None = None) -> int:
         """COMMAND_LONG until its COMMAND_ACK, resent (confirmation counting up, as MAVSDK and ground
         stations do) every timeout/tries s: on a radio that loses 30% each way a command and its ACK
-        both arrive only half the time, and three tries still failed one mission start in eight."""
+        both arrive only half the time, and three tries still failed one mission start in eight.
+        `while_waiting` is called every 50 ms until the answer (PX4's OFFBOARD request: the setpoint
+        stream it needs must not pause while the request and its resends are on their way)."""
         p = list(params) + [0.0] * (7 - len(params))
+        next_call = -math.inf
         for attempt in range(tries):
             while not self._acks.empty():
                 self._acks.get_nowait()
             self.conn.mav.command_long_send(*self.target, command, attempt, *p)
             end = self.clock.now() + timeout / tries
             while self.clock.now() < end:
+                if while_waiting is not None and self.clock.now() >= next_call:
+                    next_call = self.clock.now() + 0.05
+                    while_waiting()
                 ack = self._next_ack()
                 if ack is not None and ack.command == command:
                     return int(ack.result)
@@ -432,7 +439,10 @@ class PymavlinkLink:
                 for _ in range(10):
                     self.send_velocity(0.0, 0.0, 0.0, 0.0)
                     self.clock.sleep(0.05)
-                result = self._set_px4_mode(PX4_OFFBOARD)
+                # streaming on while the request is answered: a lost request or answer costs a 0.5 s
+                # resend, after which PX4 (and the simulator) would find the stream stale again
+                result = self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD,
+                                      0, while_waiting=lambda: self.send_velocity(0.0, 0.0, 0.0, 0.0))
                 if result != mav.MAV_RESULT_TEMPORARILY_REJECTED or self.clock.now() > end:
                     break
         else:
