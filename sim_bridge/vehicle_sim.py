@@ -143,7 +143,7 @@ class Link:
 
 def _ack_at_once(conn: Any) -> None:
     """Acknowledge what a TCP client sent without the kernel's delayed ACK (Linux TCP_QUICKACK,
-    which lasts until the next receive, hence once per message). A client that sends small packets
+    which lasts only until the next receive, hence once after each batch read). A client that sends small packets
     with Nagle's algorithm on (MAVSDK's TCP connection) holds each one until the previous is
     acknowledged; with the ACK delayed up to 40 ms, a lockstep ArduPilot flight through MAVSDK ran
     at about real time (a 20 s follow in 25 s of wall time) instead of in 3 s."""
@@ -374,6 +374,7 @@ class VehicleSimulator:
 
     def poll(self) -> None:
         for link in self.links:
+            received = False
             for _ in range(200):
                 try:
                     msg = link.conn.recv_msg()
@@ -382,7 +383,7 @@ class VehicleSimulator:
                     break
                 if msg is None:
                     break
-                _ack_at_once(link.conn)
+                received = True
                 link.last_heard_wall = time.monotonic()
                 if msg.get_type() == "BAD_DATA":
                     link.bad_packets += 1
@@ -392,6 +393,8 @@ class VehicleSimulator:
                     self.handle(link, msg)
                 except Exception as exc:  # malformed fields must never stop the vehicle
                     log.warning("ignored %s from %s: %s", msg.get_type(), link.url, exc)
+            if received:
+                _ack_at_once(link.conn)
 
     def stream(self) -> None:
         if self.now - self._last_heartbeat >= 1.0:

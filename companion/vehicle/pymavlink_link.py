@@ -388,8 +388,9 @@ class PymavlinkLink:
     def _set_ap_mode(self, mode: int) -> int:
         return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
 
-    def _set_px4_mode(self, main: int, sub: int = 0) -> int:
-        return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+    def _set_px4_mode(self, main: int, sub: int = 0, while_waiting: Callable[[], None] | None = None) -> int:
+        return self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub,
+                            while_waiting=while_waiting)
 
     def _try_arm(self) -> str | None:
         """One arming attempt (ArduPilot: in GUIDED, set just before); None once armed. Refusals
@@ -441,8 +442,7 @@ class PymavlinkLink:
                     self.clock.sleep(0.05)
                 # streaming on while the request is answered: a lost request or answer costs a 0.5 s
                 # resend, after which PX4 (and the simulator) would find the stream stale again
-                result = self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD,
-                                      0, while_waiting=lambda: self.send_velocity(0.0, 0.0, 0.0, 0.0))
+                result = self._set_px4_mode(PX4_OFFBOARD, while_waiting=lambda: self.send_velocity(0.0, 0.0, 0.0, 0.0))
                 if result != mav.MAV_RESULT_TEMPORARILY_REJECTED or self.clock.now() > end:
                     break
         else:
