@@ -128,12 +128,18 @@ class Link:
         self.signing = enable_signing(self.conn, signing, f"simulator link {url}")
         self.intervals: dict[int, float] = {mid: 1.0 / hz for mid, hz in streams_hz.items()}
         self.next_due: dict[int, float] = {}
+        self.requested: set[int] = set()  # streams whose rate this link's client has set
         self.bad_packets = 0
         self.lockstep_allowed_ms: int | None = None  # set once the client takes part in lockstep
         self.lockstep_answered_ms = -1
         self.last_heard_wall = -math.inf  # monotonic wall time of the last message from the client
 
     def set_rate(self, msg_id: int, interval_s: float | None) -> None:
+        # the same rate asked for again by this link (a client resending its request) keeps the
+        # stream's phase: restarting it would make its timing depend on when the resend arrived
+        if interval_s is not None and msg_id in self.requested and self.intervals.get(msg_id) == interval_s:
+            return
+        self.requested.add(msg_id)
         if interval_s is None:
             self.intervals.pop(msg_id, None)
         else:
