@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import torch
 
 from training.config import DataConfig
 from training.processing import Processing, gaussian_heatmap, gaussian_radius, jitter_box
@@ -117,23 +118,37 @@ def test_rotation_turns_the_crop_and_grows_the_box_around_the_turned_target():
     assert np.array_equal(unturned, crop) and np.allclose(same, box)
 
 
+class _ProcessingBeforeDegradations(Processing):
+    """The processing as it was before training/degrade.py: no degradation step at all."""
+
+    def _degrade(self, crops, rng):
+        return crops
+
+
 def test_degradations_that_are_off_draw_nothing():
-    """A recipe without the degradations samples exactly what it did before they existed: the
-    figures are those of the processing before training/degrade.py, five samples in a row."""
+    """A recipe without the degradations samples exactly what it did before they existed: the same
+    crops as the processing without a degradation step, and the same random draws (the generator's
+    state after five samples is the one recorded before training/degrade.py). Compared sample to
+    sample rather than against stored pixel sums, which move with OpenCV's resampling version."""
     frame = _frame(np.random.default_rng(13))
     box = np.array([100.0, 80.0, 40.0, 40.0])
     cfg = dataclasses.replace(PLAIN, search_center_jitter=1.0, search_scale_jitter=0.3, brightness_jitter=0.3,
                               grayscale_prob=0.3, image_flip_prob=0.5)
+
+    def five(processing, rng):
+        return [processing([frame, frame], [box, box], frame, box, rng) for _ in range(5)]
+
+    rng, rng_before = np.random.default_rng(9), np.random.default_rng(9)
+    samples = five(Processing(cfg, 64, 128), rng)
+    before = five(_ProcessingBeforeDegradations(cfg, 64, 128), rng_before)
+    for sample, old in zip(samples, before):
+        for key in ("template1", "template2", "search", "search_box", "heatmap"):
+            assert torch.equal(sample[key], old[key]), key
+    assert len({round(float(s["search"].double().sum()), 3) for s in samples}) == 5  # the jitter did draw
+    assert rng.uniform() == rng_before.uniform() == 0.21957669144976344
     rng = np.random.default_rng(9)
-    sums = [round(float(Processing(cfg, 64, 128)([frame, frame], [box, box], frame, box, rng)["search"].double().sum()), 3)
-            for _ in range(5)]
-    assert sums == [9524.284, 7976.092, 9133.013, -18420.025, 29790.051]
-    assert rng.uniform() == 0.21957669144976344
-    rng = np.random.default_rng(9)
-    Processing(dataclasses.replace(cfg, jpeg_prob=0.5), 64, 128)([frame, frame], [box, box], frame, box, rng)
-    Processing(cfg, 64, 128)([frame, frame], [box, box], frame, box, rng)
-    assert round(float(Processing(cfg, 64, 128)([frame, frame], [box, box], frame, box, rng)["search"].double().sum()),
-                 3) != 9133.013  # turned on, it draws
+    five(Processing(dataclasses.replace(cfg, jpeg_prob=0.5), 64, 128), rng)
+    assert rng.uniform() != 0.21957669144976344  # turned on, it draws
 
 
 def test_bad_degradation_settings_are_refused():
