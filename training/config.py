@@ -65,11 +65,18 @@ class DataConfig:
     jpeg_quality: tuple[int, int] = (30, 90)
     search_rotation_prob: float = 0.0
     search_rotation_deg: float = 8.0
+    # hard negatives (training/distractors.py): with this probability a sample of a video dataset
+    # of one of these kinds gets the target of another of its sequences pasted into the search
+    # crop beside the target, its area the target's times a factor in distractor_paste_scale;
+    # off by default, and off it draws nothing
+    distractor_paste_prob: float = 0.0
+    distractor_paste_scale: tuple[float, float] = (0.6, 1.6)
+    distractor_paste_kinds: tuple[str, ...] = ("otb", "got10k", "lasot", "trackingnet")
     num_workers: int = 0
 
     def __post_init__(self) -> None:
         for name in ("grayscale_prob", "joint_flip_prob", "image_flip_prob", "motion_blur_prob", "jpeg_prob",
-                     "search_rotation_prob"):
+                     "search_rotation_prob", "distractor_paste_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability between 0 and 1, got {getattr(self, name)!r}")
         if self.motion_blur_max_px < 3:
@@ -78,6 +85,9 @@ class DataConfig:
             raise ValueError(f"jpeg_quality must be two qualities between 1 and 100, got {self.jpeg_quality!r}")
         if not 0.0 <= self.search_rotation_deg <= 45.0:
             raise ValueError(f"search_rotation_deg must be between 0 and 45, got {self.search_rotation_deg!r}")
+        scale = self.distractor_paste_scale
+        if len(scale) != 2 or not all(0.1 <= float(s) <= 10.0 for s in scale):
+            raise ValueError(f"distractor_paste_scale must be two area factors between 0.1 and 10, got {scale!r}")
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from tracker.runtime import IMAGENET_MEAN, IMAGENET_STD
 
 from .config import DataConfig
 from .degrade import jpeg, motion_blur, rotate
+from .distractors import paste_distractor
 
 
 def jitter_box(box: np.ndarray, rng: np.random.Generator, center_jitter: float, scale_jitter: float) -> np.ndarray:
@@ -82,7 +83,10 @@ class Processing:
         self.template_size, self.search_size, self.stride = template_size, search_size, stride
 
     def __call__(self, templates: list[np.ndarray], template_boxes: list[np.ndarray], search: np.ndarray,
-                 search_box: np.ndarray, rng: np.random.Generator) -> dict[str, torch.Tensor] | None:
+                 search_box: np.ndarray, rng: np.random.Generator,
+                 distractor: np.ndarray | None = None) -> dict[str, torch.Tensor] | None:
+        """`distractor`, an RGB patch of another object, is pasted into the search crop beside the
+        target (training/distractors.py); the target's box and heatmap are unchanged."""
         cfg = self.cfg
         images = [*templates, search]
         boxes = [np.array(b, dtype=np.float64) for b in (*template_boxes, search_box)]  # copies: flips write into them
@@ -119,6 +123,8 @@ class Processing:
             out_search, search_norm = _flip(out_search, search_norm)
         if cfg.search_rotation_prob > 0 and rng.uniform() < cfg.search_rotation_prob:
             out_search, search_norm = rotate(out_search, search_norm, rng, cfg.search_rotation_deg)
+        if distractor is not None:
+            out_search = paste_distractor(out_search, search_norm, distractor, rng, cfg.distractor_paste_scale)
         out_templates, out_search = self._degrade(out_templates, rng), self._degrade([out_search], rng)[0]
         b = cfg.brightness_jitter
 

@@ -18,6 +18,7 @@ from torch.utils.data import Dataset, Sampler
 
 from .config import DataConfig
 from .datasets.base import SequenceDataset
+from .distractors import donor_patch
 from .processing import Processing
 
 log = logging.getLogger(__name__)
@@ -110,10 +111,22 @@ class PairDataset(Dataset):
             boxes = dataset.annotation(seq).boxes
             templates = [dataset.frame(seq, i) for i in template_ids]
             search = dataset.frame(seq, search_id)
-            sample = self.processing(templates, [boxes[i] for i in template_ids], search, boxes[search_id], rng)
+            distractor = self._distractor(dataset, seq, rng)
+            sample = self.processing(templates, [boxes[i] for i in template_ids], search, boxes[search_id], rng,
+                                     distractor)
             if sample is not None:
                 return sample
         raise SamplingError(f"100 consecutive samples were rejected at index {index} (targets leaving the crop?)")
+
+    def _distractor(self, dataset: SequenceDataset, seq: int, rng: np.random.Generator) -> np.ndarray | None:
+        """Another sequence's target to paste beside this sample's, when the recipe asks for one
+        (DataConfig.distractor_paste_prob); draws nothing when it does not."""
+        cfg = self.processing.cfg
+        if cfg.distractor_paste_prob <= 0 or dataset.name not in cfg.distractor_paste_kinds:
+            return None
+        if rng.uniform() >= cfg.distractor_paste_prob:
+            return None
+        return donor_patch(dataset, seq, rng)
 
 
 class StepBatchSampler(Sampler[list[int]]):
