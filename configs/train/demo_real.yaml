@@ -18,7 +18,7 @@
 # The statistics network of the MI loss starts afresh, hence the warm-up.
 model: statrack_demo
 seed: 18
-init_from: tracker/weights/statrack_demo.pt
+init_from: tracker/weights/statrack_demo_v5.pt
 output_dir: runs/train/demo_real
 checkpoint_every: 250
 log_every: 25

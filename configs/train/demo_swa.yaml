@@ -21,7 +21,7 @@
 # about 2 hours on this CPU with idle cores (6,500 steps at about 0.97 s plus 800 here).
 base: demo.yaml
 seed: 11
-init_from: tracker/weights/statrack_demo.pt
+init_from: tracker/weights/statrack_demo_v5.pt
 output_dir: runs/train/demo_swa
 data:
   samples_per_epoch: 6400
