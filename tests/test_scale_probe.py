@@ -70,14 +70,16 @@ def test_follow_slope_and_scaled_box():
     assert np.allclose(scaled_box(np.array([10.0, 20.0, 40.0, 20.0]), 1.5), (0.0, 15.0, 60.0, 30.0))
 
 
-def test_the_shipped_model_measures_size_and_follows_the_crop_in_part():
-    """The demo model's size head sits between the two extremes (its follow was 0.39 when its
-    release was measured): a regression guard on the size head and on the probe together."""
+def test_the_shipped_model_measures_size_rather_than_following_the_crop():
+    """A regression guard on the shipped model's size head and on the probe together: it measures
+    the target's size, with little of the crop's scale in its answer (follow 0 is a head that
+    ignores the crop, 1 one that only echoes it; v5 measured 0.16, v6 0.03 on these seeds), and
+    its size error grows with the crop's scale error."""
     tracker = create_tracker("demo", None, raw_runtime())
     result = probe_scales(tracker, synthetic_sequences([7000, 7001, 7002, 7003], 6), scales=(0.7, 1.0, 1.4))
     assert abs(result.row(1.0).size_error) < 0.1
     assert result.row(1.0).iou > 0.6
-    assert 0.1 < result.follow < 0.7
+    assert -0.1 < result.follow < 0.3
     assert result.row(0.7).size_error < result.row(1.0).size_error < result.row(1.4).size_error
 
 
