@@ -119,3 +119,14 @@ def test_bad_paste_settings_are_refused():
         DataConfig(distractor_paste_prob=1.5)
     with pytest.raises(ValueError, match="distractor_paste_scale"):
         DataConfig(distractor_paste_scale=(0.0, 2.0))
+
+
+def test_a_grey_sample_gets_a_grey_distractor(tmp_path):
+    dataset = OTBFolders(_otb_root(tmp_path))
+    cfg = DataConfig(max_gap=10, grayscale_prob=1.0, distractor_paste_prob=1.0)
+    pairs = PairDataset(PairSampler([dataset], [1.0], cfg), Processing(cfg, 64, 128), 3, 20)
+    mean = np.array([0.485, 0.456, 0.406]) * 255
+    std = np.array([0.229, 0.224, 0.225]) * 255
+    for index in range(5):
+        search = pairs[index]["search"].numpy().transpose(1, 2, 0) * std + mean
+        assert np.abs(search - search.mean(axis=2, keepdims=True)).max() < 1.0  # no colour anywhere

@@ -90,8 +90,13 @@ class Processing:
         cfg = self.cfg
         images = [*templates, search]
         boxes = [np.array(b, dtype=np.float64) for b in (*template_boxes, search_box)]  # copies: flips write into them
+        def gray(image: np.ndarray) -> np.ndarray:
+            return cv2.cvtColor(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
+
         if rng.uniform() < cfg.grayscale_prob:
-            images = [cv2.cvtColor(cv2.cvtColor(im, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB) for im in images]
+            images = [gray(im) for im in images]
+            if distractor is not None:  # a colour patch in a grey crop would give itself away
+                distractor = gray(distractor)
         if rng.uniform() < cfg.joint_flip_prob:
             flipped = []
             for im, b in zip(images, boxes):
