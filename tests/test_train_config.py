@@ -164,3 +164,19 @@ def test_bad_base_configs_are_refused_clearly(tmp_path, text, message):
     (tmp_path / "loop.yaml").write_text(text)
     with pytest.raises(ConfigError, match=message):
         load_train_config(tmp_path / "loop.yaml")
+
+
+def test_the_continuation_stages_differ_from_the_degraded_stage_only_where_they_say():
+    """demo_real_continued is demo_real_degraded with the degradations off, and
+    demo_real_distractors is the continuation with pasted distractors: each comparison between
+    them is about that one change."""
+    degraded, continued, distractors = (load_train_config(CONFIGS / n) for n in (
+        "demo_real_degraded.yaml", "demo_real_continued.yaml", "demo_real_distractors.yaml"))
+    assert continued.data.motion_blur_prob == continued.data.jpeg_prob == continued.data.search_rotation_prob == 0
+    assert degraded.data.motion_blur_prob > 0 and degraded.data.jpeg_prob > 0 and degraded.data.search_rotation_prob > 0
+    undegraded = dataclasses.replace(degraded.data, motion_blur_prob=0.0, jpeg_prob=0.0, search_rotation_prob=0.0)
+    assert dataclasses.replace(degraded, data=undegraded, output_dir=continued.output_dir) == continued
+    assert distractors.data.distractor_paste_prob > 0 and continued.data.distractor_paste_prob == 0
+    unpasted = dataclasses.replace(distractors.data, distractor_paste_prob=0.0,
+                                   distractor_paste_kinds=continued.data.distractor_paste_kinds)
+    assert dataclasses.replace(distractors, data=unpasted, output_dir=continued.output_dir) == continued
