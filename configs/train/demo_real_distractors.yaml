@@ -8,7 +8,9 @@
 #   OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 nice -n 10 statrack train --config configs/train/demo_real_distractors.yaml
 #   statrack export --checkpoint runs/train/demo_real_distractors/model.pt --grid runs/grid/demo_real_distractors.pt
 #
-# docs/experiments/2026-12-18-continued-real-stage.md has the decision rule, written before the run.
+# docs/experiments/2026-12-18-continued-real-stage.md has the decision rule, written before the run,
+# and the result: real split 40.06 / 69.31 against v6's 41.02 / 66.72 (preferred by the rule), but
+# mission scorecards 10 / 20 demo and 8 / 20 random against v6's 13 and 10, so not shipped.
 base: demo_real_continued.yaml
 output_dir: runs/train/demo_real_distractors
 data:
