@@ -1,6 +1,6 @@
 """Hard negatives for real footage: another real object pasted into the search crop.
 
-On real aerial video the spiking tracker loses its target mostly to something like it: a car
+On real aerial video the spiking tracker often loses its target to something like it: a car
 beside the car, a person in the same group, a boat's wake. The real clip folders annotate only
 the target, so the other objects of their frames cannot be cut out; the targets of the other
 sequences can. A distractor is the target box of another sequence of the same dataset (another
