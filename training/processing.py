@@ -67,6 +67,10 @@ def normalise(image: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(arr.transpose(2, 0, 1)))
 
 
+def _gray(image: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
+
+
 def _flip(image: np.ndarray, box_norm: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
     flipped = image[:, ::-1].copy()
     if box_norm is None:
@@ -90,13 +94,10 @@ class Processing:
         cfg = self.cfg
         images = [*templates, search]
         boxes = [np.array(b, dtype=np.float64) for b in (*template_boxes, search_box)]  # copies: flips write into them
-        def gray(image: np.ndarray) -> np.ndarray:
-            return cv2.cvtColor(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), cv2.COLOR_GRAY2RGB)
-
         if rng.uniform() < cfg.grayscale_prob:
-            images = [gray(im) for im in images]
+            images = [_gray(im) for im in images]
             if distractor is not None:  # a colour patch in a grey crop would give itself away
-                distractor = gray(distractor)
+                distractor = _gray(distractor)
         if rng.uniform() < cfg.joint_flip_prob:
             flipped = []
             for im, b in zip(images, boxes):
